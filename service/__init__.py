@@ -1,0 +1,1 @@
+"""vecomp HTTP service (FastAPI)."""

@@ -1,0 +1,3 @@
+"""vecomp core: machine model, volumetric error, relevance and optimized compensation."""
+
+__version__ = "0.1.0"
