@@ -5,11 +5,9 @@ Units at this boundary are those of G-code: axis values in mm and degrees; twist
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
-
-import numpy as np
 
 from solver.result import PointResult, Summary
 
