@@ -73,7 +73,9 @@ def parse_topology(text: str) -> Topology:
     if s[-1] not in "tT":
         raise MachineError(f"topology {original!r}: must end with 't' (the tool)")
     body = s[1:-1]
-    explicit = [i for i, ch in enumerate(body) if ch in "bfF"]
+    explicit = [i for i, ch in enumerate(body) if ch in "fF"]
+    if not explicit:
+        explicit = [i for i, ch in enumerate(body) if ch == "b"]
     if len(explicit) > 1:
         raise MachineError(f"topology {original!r}: more than one base marker ('b' or 'f')")
     if explicit:
