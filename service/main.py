@@ -1,0 +1,32 @@
+"""The vecomp HTTP service: `create_app()` builds it, `app` is the one uvicorn serves."""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+
+from service import openapi, problems
+from service.limits import BodyLimitMiddleware
+from service.routes import analysis, catalog, compensate, meta
+from service.settings import Settings, get_settings
+from solver import __version__
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The application, configured by `settings` (default: from VECOMP_* environment variables)."""
+    settings = settings or get_settings()
+    app = FastAPI(
+        title="vecomp",
+        version=__version__,
+        description=openapi.DESCRIPTION,
+        separate_input_output_schemas=False,
+    )
+    app.state.settings = settings
+    problems.install(app)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    for module in (compensate, analysis, catalog, meta):
+        app.include_router(module.router)
+    openapi.install(app)
+    return app
+
+
+app = create_app()

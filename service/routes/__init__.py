@@ -1,0 +1,1 @@
+"""The routers of the service: compensation, analysis, catalogs, meta."""
