@@ -1,0 +1,280 @@
+"""Solver backends behind one interface.
+
+A *stage* is one convex problem in the correction variables d = vec(delta) (row-major, so
+d[k * n + i] = delta[k, i] of the k-th point of a window), either
+
+    L1:   min  sum_j w_j |d_j|           or      LSQ:  min  ||R d - r||_2^2
+    s.t.  Aeq d = beq,   G d <= h,   lb <= d <= ub.
+
+`solve_stage(stage, backend)` returns the minimizer, or None if the stage is infeasible.
+Backends:
+
+* "clarabel" (default): the Clarabel interior-point solver called directly on the generic sparse
+  form (see `to_sparse_qp`), tolerances 1e-10.
+* "osqp": OSQP through qpsolvers, polishing on, eps 1e-10. ADMM converges slowly on LPs; its
+  polished (active-set) solution is what makes it exact. If OSQP ends without a solution
+  (iteration limit, failed polish) a SolverError is raised rather than returning a rough point.
+* "highs": scipy.optimize.linprog(method="highs") for L1 stages (dual simplex, vertex-exact).
+  HiGHS' QP solver is not used for the LSQ stage (phase 1 of the relaxed problem): that stage
+  falls back to Clarabel, documented here and in the README of the layer.
+* "cvxpy": the readable reference formulation written natively in cvxpy
+  (cp.Variable((K, n)), cp.sum(cp.multiply(w, cp.abs(d))) or cp.sum_squares), solved with
+  Clarabel through cvxpy; independent of `to_sparse_qp`, so the tests compare two encodings.
+
+Generic sparse form (`SparseQP`):  min c^T z + 1/2 z^T P z  s.t.  Aeq z = beq, G z <= h,
+lb <= z <= ub. L1 uses epigraph variables t >= |d| (z = [d, t], rows d - t <= 0, -d - t <= 0,
+objective w^T t); LSQ uses residual variables e = R d - r (z = [d, e], P = 2 I on e), which keeps
+P diagonal and well conditioned even when R^T R is singular.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from solver.errors import OptionsError, SolverError
+
+BACKENDS = ("clarabel", "osqp", "highs", "cvxpy")
+TOL = 1e-10
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of a window problem; see the module docstring.
+
+    K points, n axes; v = K * n variables. weights: (v,) for L1, or None for LSQ.
+    R: (p, v) sparse and r: (p,) for LSQ. Aeq: (q, v) sparse, beq: (q,). G: (s, v) sparse,
+    h: (s,). lb, ub: (v,), may be infinite.
+    """
+
+    K: int
+    n: int
+    weights: np.ndarray | None
+    R: sp.csr_matrix | None
+    r: np.ndarray | None
+    Aeq: sp.csr_matrix
+    beq: np.ndarray
+    G: sp.csr_matrix
+    h: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+
+
+@dataclass(frozen=True)
+class SparseQP:
+    """min c^T z + 1/2 z^T P z  s.t.  Aeq z = beq, G z <= h, lb <= z <= ub (all sparse CSC)."""
+
+    c: np.ndarray
+    P: sp.csc_matrix
+    Aeq: sp.csc_matrix
+    beq: np.ndarray
+    G: sp.csc_matrix
+    h: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    nd: int  # the first nd entries of z are d
+
+    @property
+    def is_lp(self) -> bool:
+        return self.P.nnz == 0
+
+
+def to_sparse_qp(stage: Stage) -> SparseQP:
+    """Encode a stage in the generic sparse form (epigraph for L1, residual variables for LSQ)."""
+    v = stage.K * stage.n
+    q = stage.Aeq.shape[0]
+    if stage.weights is not None:
+        eye = sp.identity(v, format="csr")
+        G = sp.vstack(
+            [
+                sp.hstack([stage.G, sp.csr_matrix((stage.G.shape[0], v))]),
+                sp.hstack([eye, -eye]),
+                sp.hstack([-eye, -eye]),
+            ],
+            format="csc",
+        )
+        h = np.concatenate([stage.h, np.zeros(2 * v)])
+        Aeq = sp.hstack([stage.Aeq, sp.csr_matrix((q, v))], format="csc")
+        c = np.concatenate([np.zeros(v), stage.weights])
+        P = sp.csc_matrix((2 * v, 2 * v))
+        lb = np.concatenate([stage.lb, np.zeros(v)])
+        ub = np.concatenate([stage.ub, np.full(v, np.inf)])
+        return SparseQP(c, P, Aeq, stage.beq, G, h, lb, ub, v)
+    assert stage.R is not None and stage.r is not None
+    p = stage.R.shape[0]
+    Aeq = sp.vstack(
+        [
+            sp.hstack([stage.Aeq, sp.csr_matrix((q, p))]),
+            sp.hstack([stage.R, -sp.identity(p, format="csr")]),
+        ],
+        format="csc",
+    )
+    beq = np.concatenate([stage.beq, stage.r])
+    G = sp.hstack([stage.G, sp.csr_matrix((stage.G.shape[0], p))], format="csc")
+    P = sp.block_diag([sp.csc_matrix((v, v)), 2.0 * sp.identity(p)], format="csc")
+    c = np.zeros(v + p)
+    lb = np.concatenate([stage.lb, np.full(p, -np.inf)])
+    ub = np.concatenate([stage.ub, np.full(p, np.inf)])
+    return SparseQP(c, P, Aeq, beq, G, stage.h, lb, ub, v)
+
+
+def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
+    """Minimizer d (K * n,) of the stage, or None when it is infeasible."""
+    if backend not in BACKENDS:
+        raise OptionsError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "cvxpy":
+        return _cvxpy(stage)
+    qp = to_sparse_qp(stage)
+    if backend == "clarabel" or (backend == "highs" and not qp.is_lp):
+        z = _clarabel(qp)
+    elif backend == "osqp":
+        z = _osqp(qp)
+    else:
+        z = _highs(qp)
+    return None if z is None else z[: qp.nd]
+
+
+def _bound_rows(qp: SparseQP) -> tuple[sp.csc_matrix, np.ndarray]:
+    """Finite variable bounds as rows of G z <= h (Clarabel and OSQP-free encodings)."""
+    nz = qp.c.shape[0]
+    up = np.flatnonzero(np.isfinite(qp.ub))
+    lo = np.flatnonzero(np.isfinite(qp.lb))
+    eye = sp.identity(nz, format="csr")
+    rows = sp.vstack([eye[up], -eye[lo]], format="csc")
+    return rows, np.concatenate([qp.ub[up], -qp.lb[lo]])
+
+
+def _clarabel(qp: SparseQP) -> np.ndarray | None:
+    import clarabel
+
+    brows, bh = _bound_rows(qp)
+    Acon = sp.vstack([qp.Aeq, qp.G, brows], format="csc")
+    bcon = np.concatenate([qp.beq, qp.h, bh])
+    cones = []
+    if qp.Aeq.shape[0]:
+        cones.append(clarabel.ZeroConeT(qp.Aeq.shape[0]))
+    nin = qp.G.shape[0] + brows.shape[0]
+    if nin:
+        cones.append(clarabel.NonnegativeConeT(nin))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = TOL
+    settings.tol_gap_rel = TOL
+    settings.tol_feas = TOL
+    settings.tol_ktratio = 1e-8
+    settings.max_iter = 400
+    P = sp.triu(qp.P, format="csc")
+    solver = clarabel.DefaultSolver(P, qp.c, Acon, bcon, cones, settings)
+    sol = solver.solve()
+    status = str(sol.status)
+    x = np.asarray(sol.x)
+    if status == "Solved" or (status == "AlmostSolved" and _violation(qp, x) <= 1e-9):
+        return x
+    if "PrimalInfeasible" in status:
+        return None
+    raise SolverError(f"Clarabel ended with status {status}")
+
+
+def _violation(qp: SparseQP, z: np.ndarray) -> float:
+    """Largest violation of the constraints of qp by z (absolute, in the rows' units)."""
+    v = [0.0]
+    if qp.Aeq.shape[0]:
+        v.append(float(np.max(np.abs(qp.Aeq @ z - qp.beq))))
+    if qp.G.shape[0]:
+        v.append(float(np.max(qp.G @ z - qp.h)))
+    v.append(float(np.max(qp.lb - z)))
+    v.append(float(np.max(z - qp.ub)))
+    return max(v)
+
+
+def _osqp(qp: SparseQP) -> np.ndarray | None:
+    import qpsolvers
+
+    problem = qpsolvers.Problem(
+        qp.P,
+        qp.c,
+        qp.G if qp.G.shape[0] else None,
+        qp.h if qp.G.shape[0] else None,
+        qp.Aeq if qp.Aeq.shape[0] else None,
+        qp.beq if qp.Aeq.shape[0] else None,
+        qp.lb,
+        qp.ub,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # qpsolvers warns on every non-solved status
+        sol = qpsolvers.solve_problem(
+            problem,
+            solver="osqp",
+            eps_abs=TOL,
+            eps_rel=TOL,
+            eps_prim_inf=1e-9,
+            polishing=True,
+            polish_refine_iter=20,
+            max_iter=200000,
+            verbose=False,
+        )
+    info = sol.extras.get("info")
+    status = str(getattr(info, "status", ""))
+    if sol.found and sol.x is not None:
+        return np.asarray(sol.x)
+    if "primal infeasible" in status:
+        return None
+    raise SolverError(f"OSQP ended with status {status!r}")
+
+
+def _highs(qp: SparseQP) -> np.ndarray | None:
+    from scipy.optimize import linprog
+
+    res = linprog(
+        qp.c,
+        A_ub=qp.G if qp.G.shape[0] else None,
+        b_ub=qp.h if qp.G.shape[0] else None,
+        A_eq=qp.Aeq if qp.Aeq.shape[0] else None,
+        b_eq=qp.beq if qp.Aeq.shape[0] else None,
+        bounds=np.column_stack([qp.lb, qp.ub]),
+        method="highs",
+        options={"primal_feasibility_tolerance": TOL, "dual_feasibility_tolerance": TOL},
+    )
+    if res.status == 0:
+        return np.asarray(res.x)
+    if res.status == 2:
+        return None
+    raise SolverError(f"HiGHS ended with status {res.status}: {res.message}")
+
+
+def _cvxpy(stage: Stage) -> np.ndarray | None:
+    import cvxpy as cp
+
+    K, n = stage.K, stage.n
+    d = cp.Variable((K, n))
+    x = cp.vec(d, order="C")  # row-major, as the stage matrices index d[k * n + i]
+    lb = stage.lb.reshape(K, n)
+    ub = stage.ub.reshape(K, n)
+    cons = []
+    if stage.Aeq.shape[0]:
+        cons.append(stage.Aeq @ x == stage.beq)
+    if stage.G.shape[0]:
+        cons.append(stage.G @ x <= stage.h)
+    if np.isfinite(lb).any():
+        cons.append(d[np.isfinite(lb)] >= lb[np.isfinite(lb)])
+    if np.isfinite(ub).any():
+        cons.append(d[np.isfinite(ub)] <= ub[np.isfinite(ub)])
+    if stage.weights is not None:
+        w = stage.weights.reshape(K, n)
+        objective = cp.Minimize(cp.sum(cp.multiply(w, cp.abs(d))))
+    else:
+        assert stage.R is not None and stage.r is not None
+        objective = cp.Minimize(cp.sum_squares(stage.R @ x - stage.r))
+    prob = cp.Problem(objective, cons)
+    try:
+        prob.solve(solver=cp.CLARABEL, tol_gap_abs=TOL, tol_gap_rel=TOL, tol_feas=TOL, max_iter=400)
+    except cp.error.SolverError as exc:
+        raise SolverError(f"cvxpy/Clarabel failed: {exc}") from exc
+    if prob.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+        return None
+    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or d.value is None:
+        raise SolverError(f"cvxpy/Clarabel ended with status {prob.status}")
+    return np.asarray(d.value).reshape(-1)

@@ -1,0 +1,204 @@
+"""Exact per-point LP optimum by vectorized enumeration of basic solutions (no Python loop).
+
+Per point k we solve   min sum_i w_i |delta_i|   s.t.   S A delta = S b   (S = diag(row_scale)),
+ignoring bounds and direction constraints (the caller checks them afterwards).
+
+With y = w * delta and M = S A / w the problem is  min ||y||_1  s.t.  M y = S b.  An LP's optimum,
+when it exists, is attained at a vertex, and the vertices of {y : M y = c} intersected with the
+orthants are the basic solutions: choose r = rank(M) columns B, solve M_B y_B = c, y_rest = 0.
+So the optimum is the basic solution of least 1-norm, found by enumerating all C(n, r) <= 20
+bases, batched over the points.
+
+Rank-deficient points (kinematic singularity, an all-zero row, ...) are first replaced by their
+r-row full-rank projection  Sigma_r V_r^T y = U_r^T S b  (SVD M = U Sigma V^T). Its solution set is
+exactly the least-squares set of  S A delta ~ S b, so the same enumeration then gives the relaxed
+lexicographic optimum (smallest scaled residual, then smallest weighted 1-norm).
+
+Rank: number of singular values > rank_tol * sigma_max (relative to the point's largest one).
+The SVD is the slow part (about 5 us per point), so full row rank is first certified cheaply:
+by Cauchy-Binet det(M M^T) = sum_B det(M_B)^2 (which the enumeration computes anyway), and
+sigma_min^2 / sigma_max^2 >= det(M M^T) / ||M||_F^(2m); points whose bound exceeds
+CERTIFY_RATIO^2 skip the SVD. Only the rest are decomposed.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+# sigma_min / sigma_max lower bound above which full row rank is certified without an SVD.
+# Well above rank_tol (1e-9) so that rounding in det(M M^T) cannot certify a singular point.
+CERTIFY_RATIO = 1e-5
+# Bases with |det| below this fraction of the point's best |det| are treated as singular:
+# Cauchy-Binet guarantees max |det| >= sqrt(det(M M^T) / C(n, r)), so a singular-looking basis
+# next to a good one would only give huge (never optimal) corrections or NaNs.
+BASIS_DET_RATIO = 1e-12
+# Points per batch: keeps the (points, bases, r, r) stacks inside cache-friendly sizes.
+CHUNK = 16384
+
+
+@dataclass
+class FastResult:
+    """Per-point unconstrained optimum and the reduced systems for the general solver.
+
+    delta: (N, n) basic optimum (internal units).
+    rank: (N,) int, numerical rank of S A / w.
+    E: (N, m, n) full-row-rank reduced rows (scaled units, rows beyond rank are zero):
+        E[k, :rank] delta = f[k, :rank] describes the least-squares set of point k.
+    f: (N, m) reduced right-hand side.
+    """
+
+    delta: np.ndarray
+    rank: np.ndarray
+    E: np.ndarray
+    f: np.ndarray
+
+
+def _det_solve(Bm: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """det and solution of stacked small systems Bm x = rhs.
+
+    Bm: (..., r, r), rhs: (..., r). Returns det (...,) and x (..., r); x is inf where det == 0.
+    r <= 3 uses closed forms (Cramer), which are ~10x faster than LAPACK on tiny stacks; the
+    caller refines the chosen basis once, which recovers full accuracy.
+    """
+    r = Bm.shape[-1]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        if r == 1:
+            det = Bm[..., 0, 0]
+            num = rhs
+        elif r == 2:
+            a, b_ = Bm[..., 0, 0], Bm[..., 0, 1]
+            c, d = Bm[..., 1, 0], Bm[..., 1, 1]
+            det = a * d - b_ * c
+            num = np.stack(
+                (d * rhs[..., 0] - b_ * rhs[..., 1], a * rhs[..., 1] - c * rhs[..., 0]), -1
+            )
+        elif r == 3:
+            c0, c1, c2 = Bm[..., :, 0], Bm[..., :, 1], Bm[..., :, 2]
+            x12, x20, x01 = _cross(c1, c2), _cross(c2, c0), _cross(c0, c1)
+            det = np.sum(c0 * x12, axis=-1)
+            num = np.stack(
+                (np.sum(rhs * x12, -1), np.sum(rhs * x20, -1), np.sum(rhs * x01, -1)), -1
+            )
+        else:
+            det = np.linalg.det(Bm)
+            bad = ~(np.abs(det) > 0)
+            safe = np.where(bad[..., None, None], np.eye(r), Bm)
+            x = np.linalg.solve(safe, rhs[..., None])[..., 0]
+            x[bad] = np.inf
+            return det, x
+        x = num / det[..., None]
+        x[det == 0] = np.inf
+    return det, x
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Cross product of (..., 3) stacks (np.cross is several times slower on small stacks)."""
+    return np.stack(
+        (
+            u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1],
+            u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
+            u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0],
+        ),
+        -1,
+    )
+
+
+def best_basic(Mr: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-1-norm basic solution of Mr y = c, for full-row-rank stacks.
+
+    Mr: (G, r, n) with r <= n, c: (G, r). Returns y (G, n) and sum_B det(Mr_B)^2 (G,)
+    (= det(Mr Mr^T) by Cauchy-Binet, used to certify the rank).
+    """
+    G, r, n = Mr.shape
+    if r == 0:
+        return np.zeros((G, n)), np.ones(G)
+    combos = np.array(list(itertools.combinations(range(n), r)), dtype=np.intp)  # (nb, r)
+    sub = np.moveaxis(Mr[:, :, combos], 1, 2)  # (G, nb, r, r)
+    det, x = _det_solve(sub, c[:, None, :])
+    absdet = np.abs(det)
+    good = absdet > BASIS_DET_RATIO * absdet.max(axis=1, keepdims=True)
+    with np.errstate(invalid="ignore"):
+        obj = np.where(good, np.sum(np.abs(x), axis=-1), np.inf)
+    obj[~np.isfinite(obj)] = np.inf
+    best = np.argmin(obj, axis=1)
+    rows = np.arange(G)
+    xb = x[rows, best]
+    sel = sub[rows, best]
+    # One step of iterative refinement on the chosen basis: Cramer's rule is not backward
+    # stable, one refinement makes the residual of the equations ~ machine precision.
+    corr = c - np.einsum("gij,gj->gi", sel, xb)
+    _, dx = _det_solve(sel, corr)
+    xb = xb + np.where(np.isfinite(dx), dx, 0.0)
+    y = np.zeros((G, n))
+    y[rows[:, None], combos[best]] = xb
+    no_basis = ~np.isfinite(obj[rows, best])
+    y[no_basis] = 0.0
+    return y, np.sum(det * det, axis=1)
+
+
+def fast_path(
+    A: np.ndarray,
+    b: np.ndarray,
+    row_scale: np.ndarray,
+    weights: np.ndarray,
+    rank_tol: float = 1e-9,
+) -> FastResult:
+    """Unconstrained per-point lexicographic optimum, vectorized.
+
+    A: (N, m, n), b: (N, m), row_scale: (m,), weights: (n,). Returns a FastResult.
+    """
+    N, m, n = A.shape
+    delta = np.zeros((N, n))
+    rank = np.zeros(N, dtype=np.intp)
+    E = np.zeros((N, m, n))
+    f = np.zeros((N, m))
+    for start in range(0, N, CHUNK):
+        sl = slice(start, min(N, start + CHUNK))
+        d, rk, e, ff = _fast_chunk(A[sl], b[sl], row_scale, weights, rank_tol)
+        delta[sl], rank[sl], E[sl], f[sl] = d, rk, e, ff
+    return FastResult(delta=delta, rank=rank, E=E, f=f)
+
+
+def _fast_chunk(
+    A: np.ndarray, b: np.ndarray, S: np.ndarray, w: np.ndarray, rank_tol: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    G, m, n = A.shape
+    SA = S[None, :, None] * A
+    Sb = S[None, :] * b
+    M = SA / w[None, None, :]
+    y = np.zeros((G, n))
+    rank = np.zeros(G, dtype=np.intp)
+    E = np.zeros((G, m, n))
+    f = np.zeros((G, m))
+    certified = np.zeros(G, dtype=bool)
+    if m <= n:
+        y_full, detG = best_basic(M, Sb)
+        fro2 = np.sum(M * M, axis=(1, 2))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            certified = (fro2 > 0) & (detG > CERTIFY_RATIO**2 * fro2**m)
+        y[certified] = y_full[certified]
+        rank[certified] = m
+        E[certified] = SA[certified]
+        f[certified] = Sb[certified]
+    rest = np.flatnonzero(~certified)
+    if rest.size:
+        U, s, Vh = np.linalg.svd(M[rest], full_matrices=False)  # (R, m, k), (R, k), (R, k, n)
+        smax = s[:, :1]
+        rk = np.sum(s > rank_tol * smax, axis=1) * (smax[:, 0] > 0)
+        rank[rest] = rk
+        c_all = np.einsum("gik,gi->gk", U, Sb[rest])  # U^T S b, (R, k)
+        for r in np.unique(rk):
+            grp = rk == r
+            idx = rest[grp]
+            if r == 0:
+                continue  # nothing reachable: delta = 0 is the least-1-norm least-squares point
+            Vr = Vh[grp, :r, :]
+            cr = c_all[grp, :r] / s[grp, :r]
+            y[idx], _ = best_basic(Vr, cr)
+            # E = Sigma_r V_r^T W: rows of the reduced system in delta (not y) coordinates.
+            E[idx, :r, :] = s[grp, :r, None] * Vr * w[None, None, :]
+            f[idx, :r] = c_all[grp, :r]
+    return y / w[None, :], rank, E, f

@@ -1,0 +1,197 @@
+"""The general solver: lexicographic relaxed problems over a set of points (window or block).
+
+A window is a run of consecutive points [a, b) of the path; its variables are the corrections of
+those points, the corrections of the neighbours a - 1 and b are frozen at their current values.
+It contains, per point k, the target equalities E_k d_k = t_k (reduced full-row-rank rows of the
+fast path, scaled units; t_k = f_k for points that can meet their equations, t_k = E_k d*_k for
+points whose own bounds already force a residual), the bounds, and the direction rules of every
+step inside the window and of the two steps to the frozen neighbours.
+
+Lexicographic relaxed logic (`solve_points`):
+1. L1 with the targets as equalities. Feasible -> its optimum is the lexicographic optimum
+   (no point can do better than its own target).  -> "exact"
+2. Otherwise phase 1: min sum_k ||S (A_k d_k - b_k)||^2 s.t. direction rules and bounds
+   (infeasible -> "infeasible": the frozen neighbours leave no room), then phase 2:
+   min weighted 1-norm s.t. the phase-1 residual is kept: points whose phase-1 reduced residual
+   matches their target within tau keep the exact target equality, the others E_k d_k = E_k d*_k
+   (tau absorbs the phase-1 solver tolerance; 1e-3 of the smallest scaled row tolerance). Should
+   rounding make that marginally infeasible, the slab |E_k d_k - E_k d*_k| <= tau is used.
+   -> "relaxed"
+A block of independent points (no direction rules) uses the same logic; separability makes the
+joint optimum the per-point optimum.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from solver.lp.backends import Stage, solve_stage
+from solver.lp.direction import StepRules
+
+
+@dataclass
+class PathData:
+    """Whole-path data the windows are cut from.
+
+    A: (N, m, n), b: (N, m), S: (m,) row scale, w: (n,), lower/upper: (N, n),
+    E: (N, m, n), target: (N, m) reduced rows and targets, rank: (N,), rules: StepRules,
+    tau: box tolerance of phase 2 (scaled units).
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    S: np.ndarray
+    w: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    E: np.ndarray
+    target: np.ndarray
+    rank: np.ndarray
+    rules: StepRules
+    tau: float
+
+
+@dataclass
+class PointsResult:
+    """kind: "exact" | "relaxed" | "infeasible"; d: (K, n) or None when infeasible."""
+
+    kind: str
+    d: np.ndarray | None
+
+
+def _point_rows(
+    data: PathData, idx: np.ndarray, rhs: np.ndarray
+) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
+    """Block-diagonal reduced rows E_k over the K points idx; rows j < rank_k only.
+
+    rhs: (K, m). Returns the matrix (q, K n), its right-hand side (q,) and the point of each row.
+    """
+    K = idx.size
+    m, n = data.E.shape[1], data.E.shape[2]
+    keep = np.arange(m)[None, :] < data.rank[idx][:, None]  # (K, m)
+    kk, jj = np.nonzero(keep)
+    q = kk.size
+    rows = np.repeat(np.arange(q), n)
+    cols = (kk[:, None] * n + np.arange(n)[None, :]).reshape(-1)
+    vals = data.E[idx[kk], jj, :].reshape(-1)
+    M = sp.csr_matrix((vals, (rows, cols)), shape=(q, K * n))
+    return M, rhs[kk, jj], kk
+
+
+def _residual_rows(data: PathData, idx: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+    """R d - r = S (A_k d_k - b_k) stacked over the points idx: (K m, K n), (K m,)."""
+    K = idx.size
+    m, n = data.A.shape[1], data.A.shape[2]
+    SA = data.S[None, :, None] * data.A[idx]
+    rows = np.repeat(np.arange(K * m), n)
+    cols = (np.arange(K)[:, None, None] * n + np.arange(n)[None, None, :]).repeat(m, 1).reshape(-1)
+    R = sp.csr_matrix((SA.reshape(-1), (rows, cols)), shape=(K * m, K * n))
+    return R, (data.S[None, :] * data.b[idx]).reshape(-1)
+
+
+def _direction_rows(
+    data: PathData, a: int, b: int, delta: np.ndarray
+) -> tuple[sp.csr_matrix, np.ndarray, sp.csr_matrix, np.ndarray]:
+    """Direction rules of window [a, b) against frozen neighbours delta[a-1], delta[b].
+
+    Returns (G, h) for the inequalities -sign * (d_next - d_prev) <= sign * const (with frozen
+    values moved to h) and (H, g) for the holds d_next - d_prev = 0.
+    """
+    N, n = delta.shape
+    K = b - a
+    r = data.rules
+    s0, s1 = max(a - 1, 0), min(b, N - 1)  # steps s0..s1-1 touch the window
+    steps = np.arange(s0, s1)
+    sign = r.sign[s0:s1]
+    const = r.const[s0:s1]
+    hold = r.hold[s0:s1]
+    ss, ii = np.nonzero((sign != 0) | hold)
+    k_prev = steps[ss] - a  # local index of the earlier point (-1 = frozen)
+    k_next = k_prev + 1  # local index of the later point (K = frozen)
+    coef_rows: list[np.ndarray] = []
+    coef_cols: list[np.ndarray] = []
+    coef_vals: list[np.ndarray] = []
+    # Row t: sign * (const + x_next - x_prev) >= 0 with frozen parts folded into rhs.
+    t = np.arange(ss.size)
+    sg = np.where(hold[ss, ii], 1.0, sign[ss, ii])
+    rhs = np.where(hold[ss, ii], 0.0, sign[ss, ii] * const[ss, ii])
+    in_prev = k_prev >= 0
+    in_next = k_next < K
+    coef_rows += [t[in_prev], t[in_next]]
+    coef_cols += [k_prev[in_prev] * n + ii[in_prev], k_next[in_next] * n + ii[in_next]]
+    coef_vals += [sg[in_prev], -sg[in_next]]
+    frozen_prev = np.where(in_prev, 0.0, delta[np.clip(a - 1, 0, N - 1), ii])
+    frozen_next = np.where(in_next, 0.0, delta[np.clip(b, 0, N - 1), ii])
+    # -sg * (x_next - x_prev) <= sg*const  ->  move frozen terms: +sg*frozen_next - sg*frozen_prev
+    rhs = rhs + sg * frozen_next - sg * frozen_prev
+    M = sp.csr_matrix(
+        (np.concatenate(coef_vals), (np.concatenate(coef_rows), np.concatenate(coef_cols))),
+        shape=(ss.size, K * n),
+    )
+    is_hold = hold[ss, ii]
+    # For a hold the row reads x_prev - x_next = frozen_next - frozen_prev  (rhs with const 0).
+    return M[~is_hold], rhs[~is_hold], M[is_hold], rhs[is_hold]
+
+
+def solve_points(
+    data: PathData,
+    idx: np.ndarray,
+    delta: np.ndarray,
+    backend: str,
+    window: tuple[int, int] | None,
+) -> PointsResult:
+    """Lexicographic relaxed solve of the points idx (a window [a, b) if `window` is given)."""
+    K = idx.size
+    n = delta.shape[1]
+    v = K * n
+    w = np.tile(data.w, K)
+    lb = data.lower[idx].reshape(-1)
+    ub = data.upper[idx].reshape(-1)
+    empty = sp.csr_matrix((0, v))
+    if window is not None:
+        G, h, H, g = _direction_rows(data, window[0], window[1], delta)
+    else:
+        G, h, H, g = empty, np.zeros(0), empty, np.zeros(0)
+    Ept, tpt, row_point = _point_rows(data, idx, data.target[idx])
+    exact = Stage(K, n, w, None, None, sp.vstack([Ept, H], format="csr"),
+                  np.concatenate([tpt, g]), G, h, lb, ub)  # fmt: skip
+    d = solve_stage(exact, backend)
+    if d is not None:
+        return PointsResult("exact", _clip(d, lb, ub).reshape(K, n))
+    R, rr = _residual_rows(data, idx)
+    phase1 = Stage(K, n, None, R, rr, H, g, G, h, lb, ub)
+    d1 = solve_stage(phase1, backend)
+    if d1 is None:
+        return PointsResult("infeasible", None)
+    d1 = _clip(d1, lb, ub)
+    reached = Ept @ d1
+    # The phase-1 residual vector is unique (strictly convex in A d), so its minimizers are
+    # {d : E_k d_k = E_k d1_k} within the other constraints. Points that reached their target
+    # keep the exact target (removes the phase-1 solver error there).
+    kept = np.abs(reached - tpt) <= data.tau
+    point_ok = np.ones(K, dtype=bool)
+    np.logical_and.at(point_ok, row_point, kept)
+    rhs2 = np.where(point_ok[row_point], tpt, reached)
+    Aeq2 = sp.vstack([Ept, H], format="csr")
+    phase2 = Stage(K, n, w, None, None, Aeq2, np.concatenate([rhs2, g]), G, h, lb, ub)
+    d2 = solve_stage(phase2, backend)
+    if d2 is None:
+        # Rounding in d1 can make the equalities marginally inconsistent with the direction
+        # rules; a slab of half-width tau around the phase-1 values is always feasible.
+        phase2 = Stage(
+            K, n, w, None, None, H, g,
+            sp.vstack([G, Ept, -Ept], format="csr"),
+            np.concatenate([h, reached + data.tau, -reached + data.tau]), lb, ub,
+        )  # fmt: skip
+        d2 = solve_stage(phase2, backend)
+    if d2 is None:
+        return PointsResult("relaxed", d1.reshape(K, n))
+    return PointsResult("relaxed", _clip(d2, lb, ub).reshape(K, n))
+
+
+def _clip(d: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+    """Interior-point solutions may sit ~1e-10 outside a bound; bounds are hard limits."""
+    return np.minimum(np.maximum(d, lb), ub)
