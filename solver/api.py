@@ -5,26 +5,50 @@ Units at this boundary are those of G-code: axis values in mm and degrees; twist
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import json
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from importlib import resources
 from typing import Any
 
-from solver.result import PointResult, Summary
+import numpy as np
+
+from solver import __version__
+from solver.calibration import CalibrationLimits
+from solver.compensation import CAUSE_NAMES, Outcome, compensate_points, make_settings
+from solver.errors import OptionsError
+from solver.gcode import ReadOptions, make_provenance, read_program
+from solver.kinematics import Kinematics
+from solver.machine import Machine, machine_from_dict
+from solver.operations import Operation, assign_processes
+from solver.relevance import (
+    COMPONENTS,
+    PROCESS_DESCRIPTIONS,
+    PROCESS_RELEVANCE,
+    PROCESSES,
+    make_process,
+)
+from solver.result import FLAG_NAMES, PointResult, Summary
+from solver.transforms import Array
 
 STRATEGIES = ("optimized", "regular")
 IDLE_POLICIES = ("monotone", "hold", "free")
 ARC_MODES = ("linearize", "keep", "reject")
 
-
-@dataclass(frozen=True)
-class Operation:
-    """A process applied to a range of program lines (1-based, inclusive)."""
-
-    process: str = "all"
-    lines: tuple[int, int] | None = None
-    cone_axis: tuple[float, float, float] | None = None
-    relevant: tuple[str, ...] | None = None
-    feed_frame: bool = False
+__all__ = [
+    "CompensabilityResult",
+    "CompensateOptions",
+    "Machine",
+    "Operation",
+    "ProgramCompensation",
+    "bundled_machines",
+    "compensability",
+    "compensate_program",
+    "load_machine",
+    "process_catalog",
+    "sample_programs",
+    "volumetric_error",
+]
 
 
 @dataclass(frozen=True)
@@ -63,3 +87,264 @@ class ProgramCompensation:
     inserted_words: int = 0
     passthrough: list[dict[str, Any]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    outcome: Outcome | None = None
+
+
+@dataclass
+class CompensabilityResult:
+    """Ratios (N,) (NaN where undefined), flags per point, error (N, 6) mm/rad and correction
+    (N, n) mm/deg at independent positions (no direction coupling between them)."""
+
+    axes: tuple[str, ...]
+    positions: Array
+    ratio_linear: Array
+    ratio_angular: Array
+    flags: list[list[str]]
+    error: Array
+    correction: Array
+    residual: Array
+
+
+def load_machine(data: Mapping[str, Any], limits: CalibrationLimits | None = None) -> Machine:
+    """Validate a Machine JSON object (api.md); raises MachineError / CalibrationError."""
+    return machine_from_dict(data, limits)
+
+
+def bundled_machines() -> dict[str, dict[str, Any]]:
+    """Bundled example machines: name -> machine JSON."""
+    out: dict[str, dict[str, Any]] = {}
+    for entry in sorted(resources.files("solver.data").iterdir(), key=lambda e: e.name):
+        if entry.name.endswith(".json"):
+            data = json.loads(entry.read_text())
+            out[data["name"]] = data
+    return out
+
+
+def sample_programs() -> dict[str, str]:
+    """Bundled sample programs: file name -> G-code text."""
+    folder = resources.files("solver.data").joinpath("samples")
+    return {
+        e.name: e.read_text()
+        for e in sorted(folder.iterdir(), key=lambda e: e.name)
+        if e.name.endswith(".nc")
+    }
+
+
+def _settings(machine: Machine, options: CompensateOptions, direction: bool | None = None) -> Any:
+    return make_settings(
+        machine,
+        weights=options.weights,
+        max_correction=options.max_correction,
+        characteristic_length=options.characteristic_length,
+        tol_linear=options.tol_linear,
+        tol_angular=options.tol_angular,
+        ratio_threshold=options.ratio_threshold,
+        direction_constraints=options.direction_constraints if direction is None else direction,
+        idle_axes=options.idle_axes,
+        backend=options.backend,
+    )
+
+
+def _line_count(text: str) -> int:
+    return text.count("\n") + (1 if text and not text.endswith("\n") else 0)
+
+
+def _flag_lists(outcome: Outcome) -> list[list[str]]:
+    n_pts = len(outcome.cause)
+    lists: list[list[str]] = [[] for _ in range(n_pts)]
+    for name in FLAG_NAMES:
+        for i in np.flatnonzero(outcome.flags[name]):
+            lists[i].append(name)
+    return lists
+
+
+def _summary(outcome: Outcome, machine: Machine, backend: str) -> Summary:
+    rotary = np.array([a.rotary for a in machine.axis_list()])
+    delta_int = outcome.correction * machine.to_internal()
+
+    def largest(values: Array, cols: slice) -> float:
+        sel = np.abs(values[:, cols]) * outcome.relevant[:, cols]
+        return float(sel.max()) if sel.size else 0.0
+
+    return Summary(
+        strategy=outcome.strategy,
+        points=len(outcome.cause),
+        compensated=int(np.count_nonzero(outcome.cause == 0)),
+        flags={name: int(np.count_nonzero(outcome.flags[name])) for name in FLAG_NAMES},
+        l1_linear=float(np.abs(delta_int[:, ~rotary]).sum()),
+        l1_rotary=float(np.abs(delta_int[:, rotary]).sum()),
+        max_residual_relevant={
+            "linear": largest(outcome.residual_f, slice(0, 3)),
+            "angular": largest(outcome.residual_f, slice(3, 6)),
+        },
+        max_error_relevant={
+            "linear": largest(outcome.error_f, slice(0, 3)),
+            "angular": largest(outcome.error_f, slice(3, 6)),
+        },
+        iterations=outcome.iterations,
+        backend=backend if outcome.strategy == "optimized" else "numpy-lstsq",
+    )
+
+
+def point_results(
+    outcome: Outcome, machine: Machine, lines: Array, process_names: list[str]
+) -> list[PointResult]:
+    """Per-point records (api.md `points`)."""
+    names = machine.axis_names
+    flags = _flag_lists(outcome)
+    cmd = outcome.commands.tolist()
+    cor = outcome.correction.tolist()
+    err = outcome.error.tolist()
+    res = outcome.residual.tolist()
+
+    def num(v: float) -> float | None:
+        return None if not np.isfinite(v) else float(v)
+
+    out = []
+    for i in range(len(outcome.cause)):
+        out.append(
+            PointResult(
+                line=int(lines[i]),
+                axes=dict(zip(names, cmd[i], strict=True)),
+                correction=dict(zip(names, cor[i], strict=True)),
+                error=err[i],
+                residual=res[i],
+                ratio_linear=num(outcome.ratio_linear[i]),
+                ratio_angular=num(outcome.ratio_angular[i]),
+                flags=flags[i],
+                process=process_names[i],
+                cause=CAUSE_NAMES.get(int(outcome.cause[i])),
+            )
+        )
+    return out
+
+
+def compensate_program(
+    program: str,
+    machine: Machine,
+    strategy: str = "optimized",
+    operations: Sequence[Operation] = (),
+    options: CompensateOptions | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> ProgramCompensation:
+    """Read, compensate and write back a G-code program (api.md POST /v1/compensate)."""
+    options = options or CompensateOptions()
+    if strategy not in STRATEGIES:
+        raise OptionsError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+    read_options = ReadOptions(
+        arcs=options.arcs,
+        arc_tolerance=options.arc_tolerance,
+        passthrough_unsupported=options.passthrough_unsupported,
+        force=options.force,
+        max_segment=options.max_segment,
+    )
+    settings = _settings(machine, options)
+    prog = read_program(program, machine.axis_names, read_options)
+    if progress:
+        progress(0.1)
+    processes, index = assign_processes(
+        prog.line, _line_count(program), operations, [(d.line, d.params) for d in prog.directives]
+    )
+    outcome = compensate_points(machine, prog.positions, processes, index, strategy, settings)
+    if progress:
+        progress(0.8)
+    provenance = (
+        make_provenance(__version__, machine.name, machine.calibration.digest(), strategy)
+        if options.provenance
+        else None
+    )
+    written = prog.write(outcome.correction, provenance)
+    points: list[PointResult] = []
+    if options.include_points:
+        names = [processes[i].name for i in index]
+        points = point_results(outcome, machine, prog.line, names)
+    if progress:
+        progress(1.0)
+    return ProgramCompensation(
+        program=written.text,
+        summary=_summary(outcome, machine, options.backend),
+        points=points,
+        inserted_words=written.inserted_words,
+        passthrough=[{"line": p.line, "reason": p.reason} for p in prog.passthrough],
+        outcome=outcome,
+    )
+
+
+def _positions(machine: Machine, positions: Any) -> Array:
+    arr = np.asarray(positions, dtype=float)
+    n = len(machine.axis_names)
+    if arr.ndim != 2 or arr.shape[1] != n:
+        raise OptionsError(
+            f"positions must have shape (N, {n}) with columns {machine.axis_names}, "
+            f"got {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
+        raise OptionsError(f"positions[{bad}] has a non-finite value")
+    return arr
+
+
+def volumetric_error(machine: Machine, positions: Any) -> tuple[Array, Array]:
+    """Error twists (N, 6) mm/rad and body Jacobians (N, 6, n) at positions (N, n) mm/deg."""
+    k = Kinematics(machine)
+    q = k.to_internal(_positions(machine, positions))
+    twist, _ = k.error_twist(q)
+    return twist, k.jacobian(q)
+
+
+def compensability(
+    machine: Machine,
+    positions: Any,
+    operation: Operation | None = None,
+    options: CompensateOptions | None = None,
+    strategy: str = "optimized",
+) -> CompensabilityResult:
+    """Seed eq. 19, 20 at independent positions (N, n) mm/deg: ratios, flags, corrections."""
+    options = options or CompensateOptions()
+    arr = _positions(machine, positions)
+    process = (operation or Operation()).resolve()
+    outcome = compensate_points(
+        machine, arr, [process], np.zeros(len(arr), dtype=np.int64), strategy,
+        _settings(machine, options, direction=False),
+    )  # fmt: skip
+    return CompensabilityResult(
+        machine.axis_names, arr, outcome.ratio_linear, outcome.ratio_angular,
+        _flag_lists(outcome), outcome.error, outcome.correction, outcome.residual,
+    )  # fmt: skip
+
+
+def process_catalog() -> list[dict[str, Any]]:
+    """Every process with its relevant components and filtration matrix F (rows of 6)."""
+    out = []
+    for name in PROCESSES:
+        if name == "custom":
+            relevant: tuple[str, ...] = ()
+            F: list[list[float]] = []
+        else:
+            extra: dict[str, Any] = {}
+            if name == "flank_milling":
+                extra["cone_axis"] = (0.0, 0.0, 1.0)
+            proc = make_process(name, **extra)
+            relevant = proc.relevant_names
+            F = proc.filtration().tolist()
+        frame = {
+            "flank_milling": "cone frame: i_f = tool axis, j_f = k_cone x k_tool, k_f = i_f x j_f",
+            "slot_milling": "tool frame (or x along the feed direction with feed_frame=true)",
+        }.get(name, "tool frame")
+        params = {
+            "flank_milling": ["cone_axis"],
+            "slot_milling": ["feed_frame"],
+            "custom": ["relevant"],
+        }.get(name, [])
+        out.append(
+            {
+                "name": name,
+                "relevant": list(relevant or PROCESS_RELEVANCE.get(name, ())),
+                "filtration": F,
+                "feature_frame": frame,
+                "description": PROCESS_DESCRIPTIONS[name],
+                "parameters": params,
+                "components": list(COMPONENTS),
+            }
+        )
+    return out

@@ -6,10 +6,12 @@ the volumetric error twist [EXV, EYV, EZV, EAV, EBV, ECV] of `kinematics.md`.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-Array = NDArray[np.float64]
+Array = NDArray[Any]
 
 _UNIT = {"x": 0, "y": 1, "z": 2}
 

@@ -1,0 +1,311 @@
+"""Strategies on arrays of points: the optimized (relevance-filtered, min weighted 1-norm,
+constrained) and the regular (least squares on all six components) compensation.
+
+Everything here works on all N points of a toolpath at once; commands are in mm / degrees at the
+boundary and mm / rad inside. The nonlinear model is honoured by iterating linearized steps:
+each step solves for the TOTAL correction with the equations A (delta) = b linearized at the
+current commands, so the 1-norm being minimized is that of the whole correction, not of a step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from solver import lp
+from solver.errors import OptionsError
+from solver.kinematics import Kinematics
+from solver.machine import Machine
+from solver.relevance import Process, feature_frames, to_feature_frame
+from solver.transforms import Array
+
+CHUNK = 65536  # points per kinematics batch: bounds the (N, 4, 4) temporaries
+MAX_ITERATIONS = 8
+RANK_RCOND = 1e-10
+
+CAUSE_NONE, CAUSE_SINGULAR, CAUSE_CONSTRAINED = 0, 1, 2
+CAUSE_NAMES = {CAUSE_SINGULAR: "singular", CAUSE_CONSTRAINED: "constrained"}
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Numerical settings of a compensation (internal units unless stated).
+
+    weights (n,): objective weights per mm / per rad; max_correction (n,): bounds of |delta|;
+    tolerances: relevant residual below which a component counts as cancelled.
+    """
+
+    weights: Array
+    max_correction: Array
+    characteristic_length: float = 100.0
+    tol_linear: float = 1e-6
+    tol_angular: float = 1e-9
+    ratio_threshold: float = 20.0
+    direction_constraints: bool = True
+    idle_axes: str = "monotone"
+    backend: str = "clarabel"
+
+
+def make_settings(
+    machine: Machine,
+    *,
+    weights: Mapping[str, float] | None = None,
+    max_correction: Mapping[str, float] | None = None,
+    characteristic_length: float = 100.0,
+    tol_linear: float = 1e-6,
+    tol_angular: float = 1e-9,
+    ratio_threshold: float = 20.0,
+    direction_constraints: bool = True,
+    idle_axes: str = "monotone",
+    backend: str = "clarabel",
+) -> Settings:
+    """Resolve per-axis options (keyed by axis letter; max_correction in mm / degrees)."""
+    axes = machine.axis_list()
+    names = machine.axis_names
+
+    def positive(label: str, v: float) -> float:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) or v <= 0:
+            raise OptionsError(f"{label} must be a positive finite number, got {v!r}")
+        return float(v)
+
+    def per_axis(label: str, given: Mapping[str, float] | None) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for key, v in (given or {}).items():
+            letter = str(key).upper()
+            if letter not in names:
+                raise OptionsError(f"{label}: axis {key!r} is not an axis of this machine {names}")
+            out[letter] = positive(f"{label}.{letter}", v)
+        return out
+
+    L = positive("characteristic_length", characteristic_length)
+    w_given = per_axis("weights", weights)
+    m_given = per_axis("max_correction", max_correction)
+    w = np.array([w_given.get(a.letter, L if a.rotary else 1.0) for a in axes])
+    mc = np.array(
+        [
+            m_given[a.letter] * a.to_internal
+            if a.letter in m_given
+            else (0.005 if a.rotary else 1.0)
+            for a in axes
+        ]
+    )
+    if idle_axes not in lp.problem.IDLE_POLICIES:
+        raise OptionsError(
+            f"idle_axes must be one of {lp.problem.IDLE_POLICIES}, got {idle_axes!r}"
+        )
+    if backend not in lp.BACKENDS:
+        raise OptionsError(f"backend must be one of {lp.BACKENDS}, got {backend!r}")
+    return Settings(
+        w, mc, L, positive("tol_linear", tol_linear), positive("tol_angular", tol_angular),
+        positive("ratio_threshold", ratio_threshold), bool(direction_constraints), idle_axes,
+        backend,
+    )  # fmt: skip
+
+
+@dataclass
+class Outcome:
+    """Arrays of a compensation of N points (n axes).
+
+    commands, correction: (N, n) mm / deg. error, residual: (N, 6) DCL twists (mm, rad) before and
+    after. error_f, residual_f: (N, 6) the same in each point's feature frame. relevant: (N, 6)
+    bool, the components the strategy cancels. cause: (N,) CAUSE_*; flags: name -> (N,) bool.
+    """
+
+    strategy: str
+    commands: Array
+    correction: Array
+    error: Array
+    residual: Array
+    error_f: Array
+    residual_f: Array
+    relevant: Array
+    ratio_linear: Array
+    ratio_angular: Array
+    cause: Array
+    flags: dict[str, Array]
+    iterations: int
+
+
+def _chunked_twist(k: Kinematics, q_desired: Array, q_command: Array) -> tuple[Array, Array]:
+    parts = [k.residual_twist(q_desired[s : s + CHUNK], q_command[s : s + CHUNK])
+             for s in range(0, len(q_desired), CHUNK)]  # fmt: skip
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
+def _chunked_jacobian(k: Kinematics, q: Array) -> Array:
+    return np.concatenate([k.jacobian(q[s : s + CHUNK]) for s in range(0, len(q), CHUNK)])
+
+
+def _frames(
+    k: Kinematics, q: Array, processes: Sequence[Process], index: Array
+) -> Array:
+    """Feature-frame rotations (N, 3, 3) of each point's process."""
+    n_pts = len(q)
+    R = np.broadcast_to(np.eye(3), (n_pts, 3, 3)).copy()
+    special = [i for i, p in enumerate(processes) if p.cone_axis is not None or p.feed_frame]
+    if not special:
+        return R
+    T = np.concatenate([k.nominal_pose(q[s : s + CHUNK]) for s in range(0, n_pts, CHUNK)])
+    for i in special:
+        sel = np.flatnonzero(index == i)
+        if sel.size:
+            R[sel] = feature_frames(processes[i], T[sel, :3, :3], T[sel, :3, 3])
+    return R
+
+
+def _row_weights(settings: Settings) -> tuple[Array, Array]:
+    L = settings.characteristic_length
+    scale = np.array([1.0, 1.0, 1.0, L, L, L])
+    tol = np.array([settings.tol_linear] * 3 + [settings.tol_angular] * 3)
+    return scale, tol
+
+
+def _bounds(machine: Machine, q0: Array, settings: Settings) -> tuple[Array, Array, Array, Array]:
+    """Bounds (N, n) on delta, and (N, n) masks of where the travel (not max_correction) is the
+    lower / upper bound."""
+    lo_c, hi_c = machine.limits()
+    factor = machine.to_internal()
+    lo_t, hi_t = lo_c * factor - q0, hi_c * factor - q0
+    lower = np.maximum(-settings.max_correction, lo_t)
+    upper = np.minimum(settings.max_correction, hi_t)
+    # a nominal point beyond the travel is the program's fault: never move it further out
+    lower = np.minimum(lower, 0.0)
+    upper = np.maximum(upper, 0.0)
+    return lower, upper, lo_t > -settings.max_correction, hi_t < settings.max_correction
+
+
+def compensate_points(
+    machine: Machine,
+    commands: Array,
+    processes: Sequence[Process],
+    index: Array,
+    strategy: str = "optimized",
+    settings: Settings | None = None,
+) -> Outcome:
+    """Compensate N points: commands (N, n) mm / deg; point k uses processes[index[k]]."""
+    if strategy not in ("optimized", "regular"):
+        raise OptionsError(f"strategy must be 'optimized' or 'regular', got {strategy!r}")
+    settings = settings or make_settings(machine)
+    k = Kinematics(machine)
+    commands = np.asarray(commands, dtype=float)
+    q0 = k.to_internal(commands)
+    n_pts = q0.shape[0]
+    index = np.asarray(index, dtype=np.int64)
+    R = _frames(k, q0, processes, index)
+    scale, tol = _row_weights(settings)
+    if strategy == "optimized":
+        relevant = np.stack([processes[i].mask() for i in range(len(processes))])[index] > 0
+    else:
+        relevant = np.ones((n_pts, 6), dtype=bool)
+        R = np.broadcast_to(np.eye(3), (n_pts, 3, 3)).copy()
+    error, outside_cal = _chunked_twist(k, q0, q0)
+    error_f = to_feature_frame(R, error)
+    lower, upper, travel_lo, travel_hi = _bounds(machine, q0, settings)
+
+    delta = np.zeros_like(q0)
+    residual, residual_f = error, error_f
+    status = np.zeros(n_pts, dtype=np.int8)
+    reversal_held = np.zeros(n_pts, dtype=bool)
+    iterations = 0
+    for iterations in range(1, MAX_ITERATIONS + 1):  # noqa: B007
+        J = to_feature_frame(R, _chunked_jacobian(k, q0 + delta))
+        A = J * relevant[:, :, None]
+        b = (np.einsum("nij,nj->ni", A, delta) - residual_f) * relevant
+        if strategy == "optimized":
+            problem = lp.CompensationLP(
+                A, b, scale, tol, settings.weights, lower, upper, q0,
+                settings.direction_constraints, settings.idle_axes,
+            )  # fmt: skip
+            sol = lp.solve(problem, backend=settings.backend)
+            new_delta = sol.delta
+            status, reversal_held = sol.status, sol.reversal_held
+        else:
+            new_delta = _least_squares(A, b, scale, settings.weights)
+            rank_full = _full_rank(A, scale, settings.weights)
+            status = np.where(rank_full, 0, 1).astype(np.int8)
+        step = np.max(np.abs(new_delta - delta) * settings.weights) if n_pts else 0.0
+        delta = new_delta
+        residual, _ = _chunked_twist(k, q0, q0 + delta)
+        residual_f = to_feature_frame(R, residual)
+        converged = np.abs(residual_f) <= tol
+        if step < 1e-13 or bool(np.all(converged | ~relevant | (status[:, None] != 0))):
+            break
+
+    cancelled = np.all((np.abs(residual_f) <= tol) | ~relevant, axis=1)
+    cause = np.where(
+        cancelled, CAUSE_NONE, np.where(status == lp.problem.STATUS_SINGULAR, CAUSE_SINGULAR,
+                                        CAUSE_CONSTRAINED)
+    ).astype(np.int8)  # fmt: skip
+    correction = k.to_commands(delta)
+    ratio_lin, ratio_ang = ratios(
+        machine, delta, error_f, relevant, settings.tol_linear, settings.tol_angular
+    )
+    resolution = np.array([a.resolution for a in machine.axis_list()])
+    relevant_error = np.any((np.abs(error_f) > tol) & relevant, axis=1)
+    lo_c, hi_c = machine.limits()
+    cmd_after = commands + correction
+    eps = 1e-9 * np.maximum(1.0, np.maximum(np.abs(lo_c), np.abs(hi_c)))
+    beyond = (cmd_after < lo_c - eps) | (cmd_after > hi_c + eps)
+    pinned = ((delta <= lower + 1e-12) & travel_lo & (lower < 0)) | (
+        (delta >= upper - 1e-12) & travel_hi & (upper > 0)
+    )
+    axis_limit = np.any(beyond | pinned, axis=1)
+    flags = {
+        "uncompensable": cause != CAUSE_NONE,
+        "ratio_high": (np.nan_to_num(ratio_lin) > settings.ratio_threshold)
+        | (np.nan_to_num(ratio_ang) > settings.ratio_threshold),
+        "below_resolution": relevant_error & np.all(np.abs(correction) < resolution, axis=1),
+        "axis_limit": axis_limit,
+        "reversal_held": np.asarray(reversal_held, dtype=bool),
+        "outside_calibration": outside_cal,
+    }
+    return Outcome(
+        strategy, commands, correction, error, residual, error_f, residual_f, relevant,
+        ratio_lin, ratio_ang, cause, flags, iterations,
+    )  # fmt: skip
+
+
+def ratios(
+    machine: Machine,
+    delta: Array,
+    error_f: Array,
+    relevant: Array,
+    tol_linear: float = 1e-6,
+    tol_angular: float = 1e-9,
+) -> tuple[Array, Array]:
+    """Seed eq. 19, 20: R_linear (mm/mm) and R_angular (rad/rad) per point (NaN where the
+    denominator, the relevant error it is computed from, is zero)."""
+    rotary = np.array([a.rotary for a in machine.axis_list()])
+    num_lin = np.sum(np.abs(delta[:, ~rotary]), axis=1)
+    num_ang = np.sum(np.abs(delta[:, rotary]), axis=1)
+    den_lin = np.sum(np.abs(error_f[:, :3]) * relevant[:, :3], axis=1)
+    den_ang = np.sum(np.abs(error_f[:, 3:]) * relevant[:, 3:], axis=1)
+    # below the tolerances the error counts as zero and the ratio is undefined
+    ok_lin, ok_ang = den_lin > tol_linear, den_ang > tol_angular
+    r_lin = np.where(ok_lin, num_lin / np.where(ok_lin, den_lin, 1.0), np.nan)
+    r_ang = np.where(ok_ang, num_ang / np.where(ok_ang, den_ang, 1.0), np.nan)
+    return r_lin, r_ang
+
+
+def _scaled(A: Array, scale: Array, weights: Array) -> Array:
+    return A * scale[None, :, None] / weights[None, None, :]
+
+
+def _least_squares(A: Array, b: Array, scale: Array, weights: Array) -> Array:
+    """Seed's regular compensation: minimum-norm least squares in the scaled metric, batched."""
+    As = _scaled(A, scale, weights)
+    y = np.einsum("nij,nj->ni", np.linalg.pinv(As, rcond=RANK_RCOND), b * scale)
+    out: Array = y / weights
+    return out
+
+
+def _full_rank(A: Array, scale: Array, weights: Array) -> Array:
+    """(N,) whether the scaled system has full row rank (every component controllable)."""
+    s = np.linalg.svd(_scaled(A, scale, weights), compute_uv=False)
+    rows = A.shape[1]
+    nonzero_rows = np.count_nonzero(np.any(A != 0, axis=2), axis=1)
+    rank = np.sum(s > RANK_RCOND * np.maximum(s[:, :1], 1e-300), axis=1)
+    out: Array = rank >= np.minimum(nonzero_rows, rows)
+    return out
