@@ -204,15 +204,20 @@ def compensate_points(
     error_f = to_feature_frame(R, error)
     lower, upper, travel_lo, travel_hi = _bounds(machine, q0, settings)
 
+    # points already within tolerance keep exactly zero correction: no rounding noise is written
+    quiet = np.all((np.abs(error_f) <= tol) | ~relevant, axis=1)
     delta = np.zeros_like(q0)
     residual, residual_f = error, error_f
     status = np.zeros(n_pts, dtype=np.int8)
     reversal_held = np.zeros(n_pts, dtype=bool)
     iterations = 0
-    for iterations in range(1, MAX_ITERATIONS + 1):  # noqa: B007
-        J = to_feature_frame(R, _chunked_jacobian(k, q0 + delta))
-        A = J * relevant[:, :, None]
+    # The Jacobian stays that of the nominal commands: it makes the iteration a chord (quasi-
+    # Newton) method, contracting by about |delta| ~ 1e-4 per step, and it keeps a pole a pole:
+    # at B = 0 a Jacobian re-evaluated at B + dB would trade a tiny EAV for a huge C motion.
+    A = to_feature_frame(R, _chunked_jacobian(k, q0)) * relevant[:, :, None]
+    for iterations in range(1, MAX_ITERATIONS + 1):
         b = (np.einsum("nij,nj->ni", A, delta) - residual_f) * relevant
+        b[quiet] = 0.0
         if strategy == "optimized":
             problem = lp.CompensationLP(
                 A, b, scale, tol, settings.weights, lower, upper, q0,
@@ -222,6 +227,11 @@ def compensate_points(
             new_delta = sol.delta
             status, reversal_held = sol.status, sol.reversal_held
         else:
+            # the seed's regular compensation: Gauss-Newton, Jacobian at the current commands
+            if iterations > 1:
+                A = to_feature_frame(R, _chunked_jacobian(k, q0 + delta))
+                b = np.einsum("nij,nj->ni", A, delta) - residual_f
+                b[quiet] = 0.0
             new_delta = _least_squares(A, b, scale, settings.weights)
             rank_full = _full_rank(A, scale, settings.weights)
             status = np.where(rank_full, 0, 1).astype(np.int8)
@@ -230,7 +240,8 @@ def compensate_points(
         residual, _ = _chunked_twist(k, q0, q0 + delta)
         residual_f = to_feature_frame(R, residual)
         converged = np.abs(residual_f) <= tol
-        if step < 1e-13 or bool(np.all(converged | ~relevant | (status[:, None] != 0))):
+        # uncompensable points converge too (their relaxed optimum moves with the linearization)
+        if step < 1e-12 or bool(np.all(converged | ~relevant)):
             break
 
     cancelled = np.all((np.abs(residual_f) <= tol) | ~relevant, axis=1)

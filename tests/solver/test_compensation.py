@@ -1,0 +1,203 @@
+"""Compensation strategies against independent computations (numpy least squares, the naive
+chain of test_kinematics, closed-form singularities)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from solver.compensation import compensate_points, make_settings
+from solver.kinematics import Kinematics
+from solver.machine import Machine, machine_from_dict
+from solver.relevance import make_process, to_feature_frame
+from solver.transforms import inverse, twist_from_transform
+from tests.solver.conftest import demo_dict, random_commands, random_machine_dict
+from tests.solver.test_kinematics import _naive_pose
+
+FACE = make_process("face_milling")
+ALL = make_process("all")
+
+
+def _path(n: int, b0: float = 20.0) -> np.ndarray:
+    """A smooth five-axis path on the demo machine (X, Y, Z, B, C in mm / deg)."""
+    t = np.linspace(0.0, 1.0, n)
+    return np.stack(
+        [100 + 50 * np.sin(3 * t), 200 * t - 50, -200 - 20 * t, b0 + 10 * np.sin(2 * t),
+         30 + 40 * t], axis=1,
+    )  # fmt: skip
+
+
+def _relevant_residual_naive(m: Machine, commands: np.ndarray, correction: np.ndarray,
+                             proc_mask: np.ndarray) -> np.ndarray:
+    """Relevant residual (tool frame) from the literal chain of kinematics.md."""
+    out = np.zeros((len(commands), 6))
+    for i in range(len(commands)):
+        T_nom = _naive_pose(m, commands[i], False)
+        T_act = _naive_pose(m, commands[i] + correction[i], True)
+        out[i] = twist_from_transform(np.linalg.inv(T_nom) @ T_act)
+    return out * proc_mask
+
+
+@pytest.mark.parametrize("backend", ["clarabel", "highs"])
+def test_optimized_cancels_relevant_error_on_the_nonlinear_model(backend: str) -> None:
+    m = machine_from_dict(demo_dict())
+    cmd = _path(60)
+    out = compensate_points(m, cmd, [FACE], np.zeros(60, int), "optimized",
+                            make_settings(m, backend=backend, idle_axes="free"))
+    assert not out.flags["uncompensable"].any()
+    res = _relevant_residual_naive(m, cmd, out.correction, FACE.mask())
+    assert np.max(np.abs(res[:, :3])) < 1e-6 and np.max(np.abs(res[:, 3:])) < 1e-9
+    # the error was there to begin with
+    assert np.max(np.abs(out.error_f[:, 2])) > 1e-3
+
+
+def test_zero_errors_give_zero_corrections() -> None:
+    d = demo_dict()
+    d["errors"] = {}
+    m = machine_from_dict(d)
+    out = compensate_points(m, _path(40), [FACE], np.zeros(40, int))
+    assert np.all(out.correction == 0.0)
+    assert not any(v.any() for v in out.flags.values())
+
+
+def test_singular_b_zero_flags_eav_and_cancels_the_rest() -> None:
+    """EA0Z (a tilt of the Z slide about x) gives EAV; at B = 0 on wCBXbZYt no small command
+    produces a rotation about the tool x axis, so EAV stays, while EZV and EBV are cancelled."""
+    d = demo_dict()
+    d["errors"] = {"EA0Z": 3e-5, "EB0Z": -2e-5, "EZX": {"positions": [-400, 400],
+                                                         "values": [0.0, 0.004]}}
+    m = machine_from_dict(d)
+    cmd = _path(30)
+    cmd[:, 3] = 0.0  # B = 0 everywhere
+    out = compensate_points(m, cmd, [FACE], np.zeros(30, int), "optimized",
+                            make_settings(m, idle_axes="free"))
+    assert out.flags["uncompensable"].all()
+    assert np.all(out.cause == 1)  # singular
+    np.testing.assert_allclose(out.residual_f[:, 3], out.error_f[:, 3], rtol=1e-3)
+    assert np.max(np.abs(out.residual_f[:, 2])) < 1e-6  # EZV cancelled
+    assert np.max(np.abs(out.residual_f[:, 4])) < 1e-9  # EBV cancelled
+    # away from B = 0 the same errors are fully cancelled
+    cmd[:, 3] = 15.0
+    out2 = compensate_points(m, cmd, [FACE], np.zeros(30, int), "optimized",
+                             make_settings(m, idle_axes="free"))
+    assert not out2.flags["uncompensable"].any()
+
+
+def test_optimized_one_norm_never_exceeds_minimum_two_norm_solution() -> None:
+    """Where nothing binds, the weighted 1-norm optimum is no worse than pinv of the same
+    (linearized, filtered) equations computed here independently."""
+    rng = np.random.default_rng(7)
+    m = machine_from_dict(random_machine_dict(rng, "wCBXbZYt"))
+    cmd = random_commands(rng, m, 80)
+    cmd[:, 3] = rng.uniform(10, 80, 80)  # away from the pole
+    flank = make_process("flank_milling", cone_axis=[0.2, -0.5, 0.8])
+    st_ = make_settings(m, direction_constraints=False)
+    out = compensate_points(m, cmd, [flank], np.zeros(80, int), "optimized", st_)
+    assert not out.flags["uncompensable"].any()
+    k = Kinematics(m)
+    q = k.to_internal(cmd)
+    w = st_.weights
+    T = k.nominal_pose(q)
+    from solver.relevance import feature_frames
+
+    R = feature_frames(flank, T[:, :3, :3])
+    rows = list(flank.relevant)
+    A = to_feature_frame(R, k.jacobian(q))[:, rows]
+    t, _ = k.error_twist(q)
+    b = -to_feature_frame(R, t)[:, rows]
+    pinv_sol = np.einsum("nij,nj->ni", np.linalg.pinv(A), b)
+    opt = out.correction * m.to_internal()
+    l1_opt = np.sum(np.abs(opt) * w, axis=1)
+    l1_pinv = np.sum(np.abs(pinv_sol) * w, axis=1)
+    # the optimum is for the nonlinear model; allow the tiny linearization difference
+    assert np.all(l1_opt <= l1_pinv * (1 + 1e-6) + 1e-12)
+    assert np.mean(l1_opt) < np.mean(l1_pinv)  # tilted frames: the 1-norm choice matters
+
+
+def test_regular_equals_independent_least_squares() -> None:
+    m = machine_from_dict(demo_dict())
+    cmd = _path(20)
+    out = compensate_points(m, cmd, [ALL], np.zeros(20, int), "regular")
+    k = Kinematics(m)
+    q = k.to_internal(cmd)
+    st_ = make_settings(m)
+    S = np.array([1, 1, 1, 100.0, 100.0, 100.0])
+    delta = np.zeros_like(q)
+    for _ in range(6):  # Gauss-Newton on the full model, scipy-free reference
+        T_act, _ = k.actual_pose(q + delta)
+        r = twist_from_transform(inverse(k.nominal_pose(q)) @ T_act)
+        J = k.jacobian(q + delta)
+        for i in range(len(q)):
+            As = (J[i] * S[:, None]) / st_.weights[None, :]
+            y, *_ = np.linalg.lstsq(As, -(r[i] * S), rcond=None)
+            delta[i] += y / st_.weights
+    np.testing.assert_allclose(out.correction * m.to_internal(), delta, atol=1e-10)
+    # a 5-axis machine cannot control the rotation about the tool axis: ECV stays
+    assert np.all(np.abs(out.residual[:, 5]) > 1e-7)
+    assert out.flags["uncompensable"].all()
+
+
+def test_direction_constraints_hold_on_a_reversing_path() -> None:
+    m = machine_from_dict(demo_dict())
+    n = 200
+    t = np.linspace(0, 1, n)
+    cmd = _path(n)
+    cmd[:, 0] = 100 + 0.02 * np.sin(40 * t)  # tiny reversing X steps, errors push across
+    cmd[:, 2] = -200.0  # Z idle
+    for policy in ("monotone", "hold", "free"):
+        out = compensate_points(m, cmd, [FACE], np.zeros(n, int), "optimized",
+                                make_settings(m, idle_axes=policy))
+        comp = cmd + out.correction
+        nominal_step = np.diff(cmd, axis=0)
+        comp_step = np.diff(comp, axis=0)
+        moving = np.abs(nominal_step) > 1e-12
+        assert np.all(comp_step[moving] * np.sign(nominal_step[moving]) >= -1e-7)
+        if policy == "hold":
+            assert np.max(np.abs(comp_step[:, 2])) < 1e-9
+        if policy != "free":
+            idle_z = comp_step[:, 2]
+            assert np.all(idle_z >= -1e-7) or np.all(idle_z <= 1e-7)
+
+
+def test_max_correction_binds_and_flags_constrained() -> None:
+    d = demo_dict()
+    d["errors"] = {"EZ0Z": 0.5}
+    m = machine_from_dict(d)
+    out = compensate_points(m, _path(10), [FACE], np.zeros(10, int), "optimized",
+                            make_settings(m, max_correction={"Z": 0.1}, idle_axes="free"))
+    assert out.flags["uncompensable"].all() and np.all(out.cause == 2)
+    assert np.max(np.abs(out.correction[:, 2])) <= 0.1 + 1e-12
+
+
+def test_ratio_grows_towards_the_pole() -> None:
+    m = machine_from_dict(demo_dict())
+    bs = np.array([60.0, 30.0, 10.0, 3.0, 1.0])
+    cmd = np.tile([100.0, 200.0, -200.0, 0.0, 30.0], (len(bs), 1))
+    cmd[:, 3] = bs
+    out = compensate_points(m, cmd, [FACE], np.zeros(len(bs), int), "optimized",
+                            make_settings(m, direction_constraints=False,
+                                          max_correction={"B": 90, "C": 90}))
+    assert np.all(np.diff(out.ratio_angular) > 0)
+    assert out.flags["ratio_high"][-1] and not out.flags["ratio_high"][0]
+
+
+TOPOS = ["wCBXbZYt", "wCAYbXZt", "wbXYZCBt", "wAbXYZBt"]
+
+
+@given(seed=st.integers(0, 10_000), topo=st.sampled_from(TOPOS))
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_property_relevant_residual_below_tolerance(seed: int, topo: str) -> None:
+    rng = np.random.default_rng(seed)
+    m = machine_from_dict(random_machine_dict(rng, topo))
+    cmd = random_commands(rng, m, 12)
+    rot_cols = [i for i, a in enumerate(m.axis_names) if a in "ABC"]
+    cmd[:, rot_cols[0]] = rng.uniform(15, 75, 12) * rng.choice([-1, 1], 12)
+    out = compensate_points(m, cmd, [FACE], np.zeros(12, int), "optimized",
+                            make_settings(m, direction_constraints=False,
+                                          max_correction={a: 5.0 for a in m.axis_names}))
+    ok = ~out.flags["uncompensable"]
+    assert ok.mean() > 0.9
+    res = np.abs(out.residual_f) * out.relevant
+    assert np.all(res[ok, :3] <= 1e-6) and np.all(res[ok, 3:] <= 1e-9)
