@@ -241,7 +241,7 @@ def compensate_points(
         residual_f = to_feature_frame(R, residual)
         converged = np.abs(residual_f) <= tol
         # uncompensable points converge too (their relaxed optimum moves with the linearization)
-        if step < 1e-12 or bool(np.all(converged | ~relevant)):
+        if step < 1e-10 or bool(np.all(converged | ~relevant)):
             break
 
     cancelled = np.all((np.abs(residual_f) <= tol) | ~relevant, axis=1)
