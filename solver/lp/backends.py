@@ -10,7 +10,9 @@ d[k * n + i] = delta[k, i] of the k-th point of a window), either
 Backends:
 
 * "clarabel" (default): the Clarabel interior-point solver called directly on the generic sparse
-  form (see `to_sparse_qp`), tolerances 1e-10.
+  form (see `to_sparse_qp`), tolerances 1e-10. When Clarabel does not reach them (AlmostSolved
+  with violations > 1e-9, NumericalError, AlmostPrimalInfeasible, ...), which happens on
+  degenerate windows, an LP stage is re-solved by HiGHS and an LSQ stage by OSQP.
 * "osqp": OSQP through qpsolvers, polishing on, eps 1e-10. ADMM converges slowly on LPs; its
   polished (active-set) solution is what makes it exact. If OSQP ends without a solution
   (iteration limit, failed polish) a SolverError is raised rather than returning a rough point.
@@ -129,12 +131,23 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
         return _cvxpy(stage)
     qp = to_sparse_qp(stage)
     if backend == "clarabel" or (backend == "highs" and not qp.is_lp):
-        z = _clarabel(qp)
+        try:
+            z = _clarabel(qp)
+        except _InaccurateError:
+            # Degenerate windows (a direction chain pinned exactly by its frozen neighbours)
+            # have a discontinuous optimal value that an interior-point method only reaches
+            # to ~1e-5; the simplex method is exact there. The LSQ stage has no simplex, OSQP's
+            # polished active-set solution is the fallback.
+            z = _highs(qp) if qp.is_lp else _osqp(qp)
     elif backend == "osqp":
         z = _osqp(qp)
     else:
         z = _highs(qp)
     return None if z is None else z[: qp.nd]
+
+
+class _InaccurateError(SolverError):
+    """Clarabel stopped without reaching its tolerances (AlmostSolved beyond 1e-9, ...)."""
 
 
 def _bound_rows(qp: SparseQP) -> tuple[sp.csc_matrix, np.ndarray]:
@@ -173,9 +186,9 @@ def _clarabel(qp: SparseQP) -> np.ndarray | None:
     x = np.asarray(sol.x)
     if status == "Solved" or (status == "AlmostSolved" and _violation(qp, x) <= 1e-9):
         return x
-    if "PrimalInfeasible" in status:
+    if status == "PrimalInfeasible":
         return None
-    raise SolverError(f"Clarabel ended with status {status}")
+    raise _InaccurateError(f"Clarabel ended with status {status}")
 
 
 def _violation(qp: SparseQP, z: np.ndarray) -> float:

@@ -80,3 +80,43 @@ def active(rules: StepRules, delta: np.ndarray, tol: float = DIR_TOL) -> np.ndar
     d = np.diff(delta, axis=0)
     ineq = (rules.sign != 0) & (np.abs(rules.const + d) <= tol)
     return ineq | rules.hold
+
+
+def window_feasible(
+    rules: StepRules, lower: np.ndarray, upper: np.ndarray, delta: np.ndarray, a: int, b: int
+) -> bool:
+    """Whether bounds and direction rules of window [a, b) admit any correction at all.
+
+    The rules only couple the same axis at consecutive points (difference constraints), so each
+    axis is a chain: propagate the interval of reachable delta[k, i] from the frozen neighbour
+    a - 1 through the window and test it against the frozen neighbour b. Exact, O(K n); used so
+    that backends are never asked to certify infeasibility of a whole window.
+    lower, upper, delta: (N, n).
+    """
+    N, n = delta.shape
+    tol = DIR_TOL
+    lo = np.full(n, -np.inf)
+    hi = np.full(n, np.inf)
+    if a > 0:
+        lo, hi = _step_interval(rules, a - 1, delta[a - 1], delta[a - 1])
+    for k in range(a, b):
+        lo = np.maximum(lo, lower[k])
+        hi = np.minimum(hi, upper[k])
+        if np.any(lo > hi + tol):
+            return False
+        if k + 1 < N:
+            lo, hi = _step_interval(rules, k, lo, hi)
+    if b < N:
+        return bool(np.all((delta[b] >= lo - tol) & (delta[b] <= hi + tol)))
+    return True
+
+
+def _step_interval(
+    rules: StepRules, k: int, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Interval of delta[k + 1] reachable from delta[k] in [lo, hi] through step k's rules."""
+    sign, const, hold = rules.sign[k], rules.const[k], rules.hold[k]
+    # sign * (const + d) >= 0: d >= -const (sign > 0) or d <= -const (sign < 0); hold: d == 0.
+    dmin = np.where(hold, 0.0, np.where(sign > 0, -const, -np.inf))
+    dmax = np.where(hold, 0.0, np.where(sign < 0, -const, np.inf))
+    return lo + dmin, hi + dmax

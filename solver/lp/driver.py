@@ -7,10 +7,13 @@
 3. Direction rules are checked over the whole path (vectorized). Every violated step gets a
    window of +-W points; overlapping or touching windows are merged and each is solved as one
    coupled sparse problem against its frozen outside neighbours. Steps still violated (at window
-   edges), windows that are infeasible against their neighbours and windows that could only be
-   solved relaxed (some point loses its target) are retried with W doubled, until the window
-   is the whole path: that one is always feasible when 0 lies within the bounds, since delta = 0
-   satisfies every direction rule.
+   edges) and windows that are infeasible against their frozen neighbours (checked exactly by
+   interval propagation, `direction.window_feasible`) are retried with W doubled, up to the
+   whole path: that one is always feasible when 0 lies within the bounds, since delta = 0
+   satisfies every direction rule. A window that is feasible but can only be solved relaxed
+   (the direction rules force a residual) is accepted: its relaxed optimum is lexicographic
+   within the window (against the frozen neighbours), not over the whole path; widening would
+   rarely lower that residual and would make the repair a whole-path QP.
 """
 
 from __future__ import annotations
@@ -148,12 +151,17 @@ def _repair(
         for a, b in _merge(pending, half, N):
             if whole:
                 a, b = 0, N
-            idx = np.arange(a, b)
-            r = solve_points(data, idx, delta, backend, (a, b))
-            if r.kind != "exact" and not (a == 0 and b == N):
+            if not (a == 0 and b == N) and not direction.window_feasible(
+                data.rules, data.lower, data.upper, delta, a, b
+            ):
+                # The frozen neighbours leave no room: only a wider window can help.
                 retry.extend(int(k) for k in pending[(pending >= a) & (pending < b)])
                 continue
+            r = solve_points(data, np.arange(a, b), delta, backend, (a, b))
             if r.d is None:
+                if not (a == 0 and b == N):
+                    retry.extend(int(k) for k in pending[(pending >= a) & (pending < b)])
+                    continue
                 raise OptionsError(
                     "bounds and direction constraints admit no correction on this path "
                     "(0 is outside the bounds somewhere)"
