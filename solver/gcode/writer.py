@@ -1,0 +1,439 @@
+"""Write corrected axis values back into the program text, changing nothing else.
+
+Rules (see also the package docstring):
+* A line whose points need no change (every correction equals what is already applied) is
+  copied byte for byte; with all corrections zero the output equals the input.
+* A corrected word keeps its letter, case, position, sign style and leading-dot style; only its
+  number changes, with max(original decimals, resolution decimals) decimals (4 for mm and deg,
+  5 for inch), no exponent, never `-0`. Inch programs are corrected in inches (correction/25.4).
+* The writer tracks, per axis, `applied` = actual commanded minus nominal position (mm / deg),
+  computed from the numbers *as written* (after rounding), so rounding never accumulates:
+  absolute word `w = v + (c - drift)/s`, G91 word `w = v + (c - applied)/s`, G53 word
+  `w = v + c/s`. `drift` is what a G92 absorbed: G92 executed at a corrected position sets an
+  offset that differs from the nominal one by the correction applied there.
+* An axis that must change but has no word on the line gets one, inserted after the block's last
+  axis word (counted in `inserted_words`).
+* Linearized arcs and subdivided moves: the line keeps everything but its motion words, carries
+  the first piece, and further `G1` lines follow with the line's ending (feed modal; in G93 every
+  piece carries F multiplied by the piece count so the move takes the same time).
+* Canned cycles: hole axes like any axis word; drill axis: the hole's correction moves R and the
+  bottom together (G90: R and Z words both + c; G91: R word + (c - applied), Z word unchanged),
+  sticky R / Z words are inserted on continuation lines where the written sticky value differs.
+  L repeats need one correction for every repeat (G91: no change at all), else refused.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from solver.errors import GcodeError, UnsupportedGcodeError
+from solver.gcode import arcs
+from solver.gcode.blocks import EVENT_G92, EVENT_G92_RESET, Block
+from solver.gcode.numbers import (
+    DECIMALS_DEG,
+    DECIMALS_INCH,
+    DECIMALS_MM,
+    decimals_of,
+    format_number,
+    round_to,
+)
+from solver.gcode.program import ArcDeviation, ProgramData, WriteResult
+from solver.gcode.tokens import Word, tokenize_line
+
+ROTARY = frozenset("ABC")
+ARC_WORDS = frozenset("IJKR")
+
+
+class _LineEdit:
+    """Pending replacements of spans of one line, applied right to left."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+        self.edits: list[tuple[int, int, str]] = []
+
+    def replace(self, start: int, end: int, new: str) -> None:
+        self.edits.append((start, end, new))
+
+    def result(self) -> str:
+        out = self.text
+        for start, end, new in sorted(self.edits, key=lambda e: (e[0], e[1]), reverse=True):
+            out = out[:start] + new + out[end:]
+        return out
+
+
+class Writer:
+    """One write pass over a program's blocks with one correction matrix."""
+
+    def __init__(self, data: ProgramData, corrections: np.ndarray) -> None:
+        self.d = data
+        self.c = corrections
+        n = len(data.axes)
+        self.n = n
+        self.rotary = [a in ROTARY for a in data.axes]
+        self.applied = [0.0] * n
+        self.drift = [0.0] * n
+        self.r_delta = 0.0  # written minus nominal sticky R of canned cycles (program units)
+        self.z_delta = 0.0  # same for the sticky bottom word
+        self.result = WriteResult(text="")
+        self.new_lines: dict[int, str] = {}
+        self.eol = next((e for e in data.endings if e), "\n")
+
+    # ------------------------------------------------------------------ helpers
+    def _s(self, i: int, b: Block) -> float:
+        return 1.0 if self.rotary[i] else b.scale
+
+    def _res(self, i: int, b: Block) -> int:
+        if self.rotary[i]:
+            return DECIMALS_DEG
+        return DECIMALS_INCH if b.scale != 1.0 else DECIMALS_MM
+
+    def _prev(self, b: Block) -> np.ndarray:
+        return self.d.positions[b.first - 1] if b.first > 0 else self.d.start
+
+    def _tokens(self, b: Block) -> tuple[str, list[Word]]:
+        text = self.d.contents[b.index]
+        return text, tokenize_line(text, b.index + 1).words
+
+    @staticmethod
+    def _style(text: str, words: list[Word]) -> tuple[bool, str]:
+        lower = any(text[w.start].islower() for w in words if text[w.start].isalpha())
+        sep = " " if any(text[w.start - 1:w.start].isspace() for w in words[1:]) else ""
+        if not words[1:] and words:
+            sep = " " if " " in text else ""
+        return lower, sep
+
+    def _word_value(self, i: int, b: Block, v: float, c: float, prev_applied: float) -> float:
+        """Unrounded new word value for nominal word value `v` (program units)."""
+        s = self._s(i, b)
+        if b.g53:
+            return v + c / s
+        if b.incremental:
+            return v + (c - prev_applied) / s
+        return v + (c - self.drift[i]) / s
+
+    def _applied_after(self, i: int, b: Block, v: float, w: float, prev_applied: float) -> float:
+        s = self._s(i, b)
+        if b.g53:
+            return (w - v) * s
+        if b.incremental:
+            return prev_applied + (w - v) * s
+        return (w - v) * s + self.drift[i]
+
+    # -------------------------------------------------------------------- run
+    def run(self) -> WriteResult:
+        c = self.c
+        for b in self.d.blocks:
+            if b.event == EVENT_G92:
+                for i in b.axes_set:
+                    self.drift[i] = self.applied[i]
+                continue
+            if b.event == EVENT_G92_RESET:
+                self.drift = [0.0] * self.n
+                continue
+            if b.count == 0:
+                continue
+            rows = c[b.first:b.first + b.count]
+            if not (rows - np.asarray(self.applied)).any() and b.cycle is None:
+                continue  # nothing to change: the line is copied byte for byte
+            if b.cycle is not None:
+                if not (rows - np.asarray(self.applied)).any() and not self._sticky_pending():
+                    continue
+                self._cycle(b, rows)
+            elif b.replace:
+                self._replace(b, rows)
+            else:
+                self._in_place(b, rows[0])
+        contents = self.d.contents
+        endings = self.d.endings
+        parts = []
+        for k, content in enumerate(contents):
+            parts.append(self.new_lines.get(k, content))
+            parts.append(endings[k])
+        self.result.text = "".join(parts)
+        return self.result
+
+    def _sticky_pending(self) -> bool:
+        return self.r_delta != 0.0 or self.z_delta != 0.0
+
+    # ------------------------------------------------------------ plain motions
+    def _axis_edits(self, b: Block, text: str, words: list[Word], target_c: np.ndarray,
+                    edit: _LineEdit, skip: frozenset[int] = frozenset()) -> list[float]:
+        """Correct or insert the axis words of one point; returns the new `applied`."""
+        axes = self.d.axes
+        row = self.d.positions[b.first + b.count - 1] if b.count else self._prev(b)
+        by_letter = {w.letter: w for w in words}
+        new_applied = list(self.applied)
+        lower, sep = self._style(text, words)
+        axis_ends = [w.end for w in words if w.letter in "XYZABC"]
+        insert_at = max(axis_ends) if axis_ends else (words[-1].end if words else len(text))
+        inserts: list[str] = []
+        for i, a in enumerate(axes):
+            if i in skip:
+                continue
+            ci = float(target_c[i])
+            s = self._s(i, b)
+            res = self._res(i, b)
+            w = by_letter.get(a)
+            if w is not None:
+                v = w.value
+                dec = max(decimals_of(w.number), res)
+                new = round_to(self._word_value(i, b, v, ci, self.applied[i]), dec)
+                if abs(new - v) < 0.5 * 10.0 ** -decimals_of(w.number):
+                    new = v  # rounds to the written number: keep the text
+                else:
+                    edit.replace(w.num_start, w.end, format_number(new, dec, w.number))
+                new_applied[i] = self._applied_after(i, b, v, new, self.applied[i])
+            else:
+                if ci == self.applied[i] and not b.g53:
+                    continue
+                if b.incremental and not b.g53:
+                    v = 0.0
+                elif b.g53:
+                    v = row[i] / s
+                else:
+                    v = (row[i] - b.offset[i]) / s
+                new = round_to(self._word_value(i, b, v, ci, self.applied[i]), res)
+                if abs(new - round_to(v, res)) < 0.5 * 10.0 ** -res:
+                    continue
+                letter = a.lower() if lower else a
+                inserts.append(f"{sep or ' '}{letter}{format_number(new, res)}")
+                self.result.inserted_words += 1
+                new_applied[i] = self._applied_after(i, b, v, new, self.applied[i])
+        if inserts:
+            edit.replace(insert_at, insert_at, "".join(inserts))
+        return new_applied
+
+    def _in_place(self, b: Block, c: np.ndarray) -> None:
+        text, words = self._tokens(b)
+        edit = _LineEdit(text)
+        prev_applied = list(self.applied)
+        new_applied = self._axis_edits(b, text, words, c, edit)
+        if b.arc is not None:
+            self._keep_arc(b, text, words, edit, prev_applied, new_applied)
+        self.applied = new_applied
+        self._commit(b, edit.result())
+
+    def _commit(self, b: Block, new: str) -> None:
+        if new != self.d.contents[b.index]:
+            self.result.changed_lines += 1
+            self.new_lines[b.index] = new
+
+    # ---------------------------------------------------------------- kept arcs
+    def _keep_arc(self, b: Block, text: str, words: list[Word], edit: _LineEdit,
+                  prev_applied: list[float], new_applied: list[float]) -> None:
+        arc = b.arc
+        assert arc is not None
+        i, j = arc.plane
+        p0 = self._prev(b)
+        p1 = self.d.positions[b.first]
+        a0 = np.asarray(prev_applied)
+        a1 = np.asarray(new_applied)
+        start = (p0[i] + a0[i], p0[j] + a0[j])
+        end = (p1[i] + a1[i], p1[j] + a1[j])
+        guess = (arc.center[0] + (a0[i] + a1[i]) / 2, arc.center[1] + (a0[j] + a1[j]) / 2)
+        center = arcs.kept_center(start, end, guess)
+        s = b.scale
+        by_letter = {w.letter: w for w in words}
+        names = {(0, 1): ("I", "J")}
+        axes = self.d.axes
+        letter_of = {"X": "I", "Y": "J", "Z": "K"}
+        li, lj = letter_of[axes[i]], letter_of[axes[j]]
+        res = DECIMALS_INCH if s != 1.0 else DECIMALS_MM
+        del names
+        if arc.r_form:
+            r = arc.r_sign * math.hypot(start[0] - center[0], start[1] - center[1]) / s
+            rw = by_letter["R"]
+            dec = max(decimals_of(rw.number), res)
+            if abs(round_to(r, dec) - rw.value) >= 0.5 * 10.0 ** -decimals_of(rw.number):
+                edit.replace(rw.num_start, rw.end, format_number(r, dec, rw.number))
+        else:
+            lower, sep = self._style(text, words)
+            for k, letter in ((0, li), (1, lj)):
+                if arc.absolute_center:
+                    ax = (i, j)[k]
+                    val = (center[k] - b.offset[ax] - self.drift[ax]) / s
+                else:
+                    val = (center[k] - start[k]) / s
+                w = by_letter.get(letter)
+                if w is not None:
+                    dec = max(decimals_of(w.number), res)
+                    if abs(round_to(val, dec) - w.value) >= 0.5 * 10.0 ** -decimals_of(w.number):
+                        edit.replace(w.num_start, w.end, format_number(val, dec, w.number))
+                elif abs(round_to(val, res)) > 0:
+                    pos = max(x.end for x in words)
+                    edit.replace(pos, pos, f"{sep or ' '}{letter.lower() if lower else letter}"
+                                 f"{format_number(val, res)}")
+        # Deviation of the kept arc from the nominal arc moved by the interpolated correction.
+        nominal_angle = arcs.sweep((p0[i], p0[j]), (p1[i], p1[j]), arc.center, arc.cw, arc.turns)
+        angle = arcs.sweep(start, end, center, arc.cw, arc.turns)
+        f = np.linspace(0.0, 1.0, 33)
+        nom = arcs.arc_points(np.asarray(p0, dtype=float), np.asarray(p1, dtype=float),
+                              (i, j), arc.center, nominal_angle, f)
+        kept = arcs.arc_points(np.asarray(p0) + a0, np.asarray(p1) + a1, (i, j), center, angle, f)
+        want = nom + a0[None, :] + f[:, None] * (a1 - a0)[None, :]
+        lin = [k for k in range(self.n) if not self.rotary[k]]
+        dev = float(np.max(np.linalg.norm((kept - want)[:, lin], axis=1)))
+        self.result.arc_deviations.append(ArcDeviation(b.index + 1, dev))
+
+    # ------------------------------------------------------- generated pieces
+    def _replace(self, b: Block, rows_c: np.ndarray) -> None:
+        text, words = self._tokens(b)
+        lower, sep = self._style(text, words)
+        sep = sep or " "
+        axes = self.d.axes
+        pos = self.d.positions
+        prev = self._prev(b)
+        orig_dec = [decimals_of(w.number) for w in words if w.letter in "XYZABC"]
+        # Axes that move nominally in this block, or whose correction changes.
+        rows_p = pos[b.first:b.first + b.count]
+        moving = [i for i in range(self.n)
+                  if (rows_p[:, i] != prev[i]).any() or (rows_c[:, i] != self.applied[i]).any()]
+        if b.arc is not None:
+            for k in b.arc.plane:
+                if k not in moving:
+                    moving.append(k)
+            moving.sort()
+        lines: list[str] = []
+        prev_nom = np.array(prev, dtype=float)
+        for r in range(b.count):
+            parts = []
+            for i in moving:
+                s = self._s(i, b)
+                dec = max([self._res(i, b), *orig_dec])
+                nom = rows_p[r, i]
+                ci = float(rows_c[r, i])
+                if b.g53:
+                    v = nom / s
+                elif b.incremental:
+                    v = (nom - prev_nom[i]) / s
+                else:
+                    v = (nom - b.offset[i]) / s
+                new = round_to(self._word_value(i, b, v, ci, self.applied[i]), dec)
+                self.applied[i] = self._applied_after(i, b, v, new, self.applied[i])
+                letter = axes[i].lower() if lower else axes[i]
+                parts.append(f"{letter}{format_number(new, dec)}")
+            prev_nom = rows_p[r].copy()
+            lines.append(sep.join(parts))
+        feed_text = ""
+        f_word = next((w for w in words if w.letter == "F"), None)
+        if b.inverse_time:
+            fdec = decimals_of(f_word.number) if f_word is not None else 4
+            feed_text = format_number(b.feed * b.count, max(fdec, 4))
+        # First line: the original with motion words replaced by the first piece.
+        edit = _LineEdit(text)
+        first_at: int | None = None
+        g = "g" if lower else "G"
+        f = "f" if lower else "F"
+        motion_word = None
+        for w in words:
+            if w.letter in "XYZABC" or (b.arc is not None and w.letter in ARC_WORDS | {"P"}):
+                start = w.start
+                # Also drop the blank before a removed word so spacing stays as it was.
+                while start > 0 and text[start - 1] in " \t" and first_at is not None:
+                    start -= 1
+                if first_at is None:
+                    first_at = w.start
+                edit.replace(start, w.end, "")
+            elif w.letter == "G" and b.arc is not None and round(w.value * 10) in (20, 30):
+                motion_word = w
+            elif w.letter == "F" and b.inverse_time:
+                edit.replace(w.num_start, w.end, feed_text)
+        if first_at is None:
+            first_at = len(text)
+        head = lines[0]
+        if b.arc is not None:
+            if motion_word is not None:
+                edit.replace(motion_word.start, motion_word.end, f"{g}1")
+            else:
+                head = f"{g}1{sep}{head}"
+        edit.replace(first_at, first_at, head)
+        out = [edit.result()]
+        g1 = f"{g}1{sep}" if b.arc is not None else ""
+        for piece in lines[1:]:
+            extra = f"{sep}{f}{feed_text}" if b.inverse_time else ""
+            out.append(f"{g1}{piece}{extra}")
+        self.result.changed_lines += 1
+        self.result.added_lines += len(out) - 1
+        self.new_lines[b.index] = self.eol.join(out) if self.d.endings[b.index] == "" else (
+            self.d.endings[b.index].join(out))
+
+    # ------------------------------------------------------------ canned cycles
+    def _cycle(self, b: Block, rows: np.ndarray) -> None:
+        cy = b.cycle
+        assert cy is not None
+        line = b.index + 1
+        if b.count > 1 and np.ptp(rows, axis=0).any():
+            raise UnsupportedGcodeError(
+                "canned cycle with L repeats needs one correction for all its holes; unroll the "
+                "repeats", line=line)
+        c = rows[0]
+        d = cy.drill
+        if b.incremental and b.count > 1:
+            hole_c = np.delete(c, d)
+            hole_a = np.delete(np.asarray(self.applied), d)
+            if (hole_c != hole_a).any():
+                raise UnsupportedGcodeError(
+                    "incremental canned cycle with L repeats cannot take a hole correction; "
+                    "unroll the repeats", line=line)
+        text, words = self._tokens(b)
+        edit = _LineEdit(text)
+        prev_applied = list(self.applied)
+        new_applied = self._axis_edits(b, text, words, c, edit, skip=frozenset({d}))
+        s = b.scale
+        res = DECIMALS_INCH if s != 1.0 else DECIMALS_MM
+        cd = float(c[d])
+        if b.incremental:
+            r_want = cy.r_word + (cd - prev_applied[d]) / s
+            z_want = cy.z_word
+        else:
+            r_want = cy.r_word + (cd - self.drift[d]) / s
+            z_want = cy.z_word + (cd - self.drift[d]) / s
+        by_letter = {w.letter: w for w in words}
+        lower, sep = self._style(text, words)
+        dletter = self.d.axes[d]
+        written: dict[str, float] = {}
+        for letter, want, nominal, delta in (("R", r_want, cy.r_word, self.r_delta),
+                                             (dletter, z_want, cy.z_word, self.z_delta)):
+            w = by_letter.get(letter)
+            if w is not None:
+                dec = max(decimals_of(w.number), res)
+                new = round_to(want, dec)
+                if abs(new - w.value) < 0.5 * 10.0 ** -decimals_of(w.number):
+                    new = w.value
+                else:
+                    edit.replace(w.num_start, w.end, format_number(new, dec, w.number))
+            else:
+                new = round_to(want, res)
+                if abs(new - (nominal + delta)) < 0.5 * 10.0 ** -res:
+                    new = nominal + delta
+                else:
+                    pos = max((x.end for x in words if x.letter in "XYZABCR"),
+                              default=words[-1].end)
+                    shown = letter.lower() if lower else letter
+                    edit.replace(pos, pos, f"{sep or ' '}{shown}{format_number(new, res)}")
+                    self.result.inserted_words += 1
+            written[letter] = new
+        self.r_delta = written["R"] - cy.r_word
+        self.z_delta = written[dletter] - cy.z_word
+        if cy.retract_level_is_r:
+            if b.incremental:
+                new_applied[d] = prev_applied[d] + self.r_delta * s
+            else:
+                new_applied[d] = self.r_delta * s + self.drift[d]
+        else:
+            new_applied[d] = prev_applied[d]
+        self.applied = new_applied
+        self._commit(b, edit.result())
+
+
+def write_program(data: ProgramData, corrections: np.ndarray) -> WriteResult:
+    """Apply `corrections` ((N, n) mm and degrees, one row per point) to the program text."""
+    c = np.asarray(corrections, dtype=np.float64)
+    if c.shape != data.positions.shape:
+        raise GcodeError(
+            f"corrections have shape {c.shape}, expected {data.positions.shape} (points, axes)")
+    if not np.isfinite(c).all():
+        raise GcodeError("corrections contain NaN or infinity")
+    return Writer(data, c).run()
