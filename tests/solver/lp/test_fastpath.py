@@ -1,0 +1,138 @@
+"""The fast path is the exact per-point LP optimum: checked against HiGHS and cvxpy."""
+
+from __future__ import annotations
+
+import itertools
+
+import cvxpy as cp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from solver.lp import solve
+from solver.lp.fastpath import fast_path
+from tests.solver.lp.oracles import block_l1_highs
+from tests.solver.lp.paths import random_points
+
+SHAPES = [(m, n) for m, n in itertools.product(range(1, 7), range(1, 7)) if m <= n]
+
+
+def _point_objectives(w: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    return np.sum(np.abs(delta) * w[None, :], axis=1)
+
+
+@pytest.mark.parametrize(("m", "n"), SHAPES)
+def test_fast_path_equals_highs_per_point(m: int, n: int) -> None:
+    # 21 shapes x 200 points = 4200 random full-rank problems.
+    rng = np.random.default_rng(100 * m + n)
+    p = random_points(rng, 200, m, n)
+    fast = fast_path(p.A, p.b, p.row_scale, p.weights)
+    assert np.all(fast.rank == m)
+    # Row scaling does not change the solution set of a full-rank system; HiGHS gets it unscaled.
+    ref = block_l1_highs(p.A, p.b, p.weights)
+    assert ref is not None
+    ours = _point_objectives(p.weights, fast.delta)
+    theirs = _point_objectives(p.weights, ref)
+    np.testing.assert_allclose(ours, theirs, rtol=1e-9, atol=1e-14)
+    res = np.einsum("kij,kj->ki", p.A, fast.delta) - p.b
+    assert np.max(np.abs(res)) < 1e-12
+
+
+@pytest.mark.parametrize(("m", "n"), [(3, 5), (2, 5), (4, 6), (1, 3)])
+def test_fast_path_equals_cvxpy_reference(m: int, n: int) -> None:
+    rng = np.random.default_rng(7 * m + n)
+    K = 250
+    p = random_points(rng, K, m, n)
+    d = cp.Variable((K, n))
+    cons = [cp.sum(cp.multiply(p.A[:, j, :], d), axis=1) == p.b[:, j] for j in range(m)]
+    prob = cp.Problem(cp.Minimize(cp.sum(cp.multiply(p.weights, cp.abs(d)))), cons)
+    prob.solve(
+        solver=cp.CLARABEL,
+        canon_backend=cp.SCIPY_CANON_BACKEND,
+        tol_gap_abs=1e-12,
+        tol_gap_rel=1e-12,
+        tol_feas=1e-12,
+    )
+    assert prob.status == cp.OPTIMAL
+    fast = fast_path(p.A, p.b, p.row_scale, p.weights)
+    ours = _point_objectives(p.weights, fast.delta)
+    theirs = _point_objectives(p.weights, np.asarray(d.value))
+    # Interior-point accuracy: per point ~1e-10, the sum to 1e-9 relative.
+    assert abs(ours.sum() - theirs.sum()) <= 1e-9 * theirs.sum()
+    np.testing.assert_allclose(ours, theirs, rtol=1e-7, atol=1e-12)
+    assert np.all(ours <= theirs * (1 + 1e-9) + 1e-13)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    m=st.integers(1, 5),
+    extra=st.integers(0, 3),
+)
+def test_one_norm_never_exceeds_minimum_two_norm_solution(seed: int, m: int, extra: int) -> None:
+    n = min(6, m + extra)
+    rng = np.random.default_rng(seed)
+    p = random_points(rng, 50, m, n)
+    sol = solve(p)
+    assert np.all(sol.status == 0)
+    assert not sol.general.any()
+    w = p.weights
+    for k in range(50):
+        # The weighted minimum-2-norm solution of the same equalities: x = W^-1 pinv(A W^-1) b.
+        x = np.linalg.pinv(p.A[k] / w[None, :]) @ p.b[k] / w
+        assert np.sum(w * np.abs(sol.delta[k])) <= np.sum(w * np.abs(x)) * (1 + 1e-12) + 1e-15
+        assert np.allclose(p.A[k] @ sol.delta[k], p.b[k], atol=1e-12)
+
+
+def test_rank_deficient_points_get_status_1_and_the_least_squares_residual() -> None:
+    rng = np.random.default_rng(5)
+    N, m, n = 60, 3, 5
+    p = random_points(rng, N, m, n)
+    A = p.A.copy()
+    b = p.b.copy()
+    A[:20, 1, :] = 0.0  # an all-zero row: the kinematic pole
+    # A rotated deficiency: row 2 is a combination of rows 0 and 1, with an inconsistent b.
+    A[20:40, 2, :] = 0.7 * A[20:40, 0, :] - 1.3 * A[20:40, 1, :]
+    b[20:40, 2] = 0.7 * b[20:40, 0] - 1.3 * b[20:40, 1] + 0.01
+    q = type(p)(**{**p.__dict__, "A": A, "b": b})
+    sol = solve(q)
+    assert np.all(sol.status[:40] == 1)
+    assert np.all(sol.status[40:] == 0)
+    S = q.row_scale
+    for k in range(40):
+        # Independent least squares of the scaled system: the minimal residual is unique.
+        x, *_ = np.linalg.lstsq(S[:, None] * A[k], S * b[k], rcond=None)
+        np.testing.assert_allclose(sol.residual[k], A[k] @ x - b[k], atol=1e-12)
+    # The zero row is the only unmet one; the other rows are still satisfied.
+    assert np.max(np.abs(sol.residual[:20][:, [0, 2]])) < 1e-12
+    np.testing.assert_allclose(sol.residual[:20, 1], -b[:20, 1], atol=1e-15)
+
+
+def test_rank_deficient_optimum_is_least_one_norm_among_least_squares_solutions() -> None:
+    rng = np.random.default_rng(11)
+    N, m, n = 40, 3, 5
+    p = random_points(rng, N, m, n)
+    A = p.A.copy()
+    A[:, 2, :] = 2.0 * A[:, 0, :] + 0.5 * A[:, 1, :]
+    q = type(p)(**{**p.__dict__, "A": A})
+    sol = solve(q)
+    S = q.row_scale
+    # Minimizers of ||S(A d - b)|| are {d : A d = A x_ls}; the least-1-norm one by HiGHS.
+    target = np.stack(
+        [A[k] @ np.linalg.lstsq(S[:, None] * A[k], S * q.b[k], rcond=None)[0] for k in range(N)]
+    )
+    ref = block_l1_highs(A[:, :2, :], target[:, :2], q.weights)
+    assert ref is not None
+    np.testing.assert_allclose(
+        _point_objectives(q.weights, sol.delta), _point_objectives(q.weights, ref), rtol=1e-9
+    )
+
+
+def test_all_zero_matrix_gives_zero_correction() -> None:
+    rng = np.random.default_rng(1)
+    p = random_points(rng, 5, 2, 4)
+    q = type(p)(**{**p.__dict__, "A": np.zeros_like(p.A)})
+    sol = solve(q)
+    assert np.all(sol.delta == 0)
+    assert np.all(sol.status == 1)
