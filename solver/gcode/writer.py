@@ -180,7 +180,7 @@ class Writer:
                 v = w.value
                 dec = max(decimals_of(w.number), res)
                 new = round_to(self._word_value(i, b, v, ci, self.applied[i]), dec)
-                if abs(new - v) < 0.5 * 10.0 ** -decimals_of(w.number):
+                if abs(new - v) < 0.5 * 10.0 ** -dec:
                     new = v  # rounds to the written number: keep the text
                 else:
                     edit.replace(w.num_start, w.end, format_number(new, dec, w.number))
@@ -246,7 +246,7 @@ class Writer:
             r = arc.r_sign * math.hypot(start[0] - center[0], start[1] - center[1]) / s
             rw = by_letter["R"]
             dec = max(decimals_of(rw.number), res)
-            if abs(round_to(r, dec) - rw.value) >= 0.5 * 10.0 ** -decimals_of(rw.number):
+            if abs(round_to(r, dec) - rw.value) >= 0.5 * 10.0 ** -dec:
                 edit.replace(rw.num_start, rw.end, format_number(r, dec, rw.number))
         else:
             lower, sep = self._style(text, words)
@@ -259,7 +259,7 @@ class Writer:
                 w = by_letter.get(letter)
                 if w is not None:
                     dec = max(decimals_of(w.number), res)
-                    if abs(round_to(val, dec) - w.value) >= 0.5 * 10.0 ** -decimals_of(w.number):
+                    if abs(round_to(val, dec) - w.value) >= 0.5 * 10.0 ** -dec:
                         edit.replace(w.num_start, w.end, format_number(val, dec, w.number))
                 elif abs(round_to(val, res)) > 0:
                     pos = max(x.end for x in words)
@@ -373,14 +373,22 @@ class Writer:
         if b.incremental and b.count > 1:
             hole_c = np.delete(c, d)
             hole_a = np.delete(np.asarray(self.applied), d)
-            if (hole_c != hole_a).any():
+
+            # Equal up to what the written numbers can express (0.5e-4 mm, 0.5e-5 inch).
+            tol = 0.5 * 10.0 ** -(DECIMALS_INCH if b.scale != 1.0 else DECIMALS_MM) * b.scale
+            if (np.abs(hole_c - hole_a) > tol).any():
                 raise UnsupportedGcodeError(
                     "incremental canned cycle with L repeats cannot take a hole correction; "
                     "unroll the repeats", line=line)
+        rot = [i for i in range(self.n) if self.rotary[i]]
+        if any(abs(c[i] - self.applied[i]) >= 0.5e-4 for i in rot):
+            raise UnsupportedGcodeError(
+                "a canned cycle cannot take a rotary-axis correction (rotary words are not "
+                "allowed in canned cycles)", line=line)
         text, words = self._tokens(b)
         edit = _LineEdit(text)
         prev_applied = list(self.applied)
-        new_applied = self._axis_edits(b, text, words, c, edit, skip=frozenset({d}))
+        new_applied = self._axis_edits(b, text, words, c, edit, skip=frozenset({d, *rot}))
         s = b.scale
         res = DECIMALS_INCH if s != 1.0 else DECIMALS_MM
         cd = float(c[d])
@@ -400,7 +408,7 @@ class Writer:
             if w is not None:
                 dec = max(decimals_of(w.number), res)
                 new = round_to(want, dec)
-                if abs(new - w.value) < 0.5 * 10.0 ** -decimals_of(w.number):
+                if abs(new - w.value) < 0.5 * 10.0 ** -dec:
                     new = w.value
                 else:
                     edit.replace(w.num_start, w.end, format_number(new, dec, w.number))
