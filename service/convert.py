@@ -34,9 +34,8 @@ def resolve_machine(spec: schemas.Machine | str | None, settings: Settings) -> A
         return bundled_machine(settings.default_machine)
     if isinstance(spec, str):
         return bundled_machine(spec)
-    data = spec.model_dump(mode="json", exclude_unset=True)
     try:
-        return api.load_machine(data)
+        return api.load_machine(spec.raw())
     except (ValueError, TypeError, KeyError, IndexError) as exc:
         # a machine the core cannot read is invalid input, never a server error
         raise MachineError(f"machine: {exc}") from exc

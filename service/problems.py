@@ -220,6 +220,9 @@ def install(app: FastAPI) -> None:
 
     async def on_http(request: Request, exc: Exception) -> JSONResponse:
         assert isinstance(exc, StarletteHTTPException)
+        if exc.status_code == 400:  # FastAPI could not read the body (e.g. not UTF-8 JSON)
+            detail = f"the request body cannot be read: {exc.detail}"
+            return problem_response(422, "invalid-request", detail, instance=request.url.path)
         kind = STATUS_KINDS.get(exc.status_code, "invalid-request")
         if exc.status_code >= 500 and exc.status_code not in STATUS_KINDS:
             kind = "internal-error"

@@ -7,7 +7,14 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ModelWrapValidatorHandler,
+    PrivateAttr,
+    model_validator,
+)
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 Coordinate = Annotated[float, Field(allow_inf_nan=False, ge=-1e9, le=1e9)]
@@ -39,7 +46,7 @@ DEMO_MACHINE: dict[str, Any] = {
 
 EXAMPLE_PROGRAM = (
     "%\n"
-    "O1000 (VECOMP EXAMPLE)\n"
+    "(VECOMP EXAMPLE)\n"
     "G21 G90 G94\n"
     "G0 X0 Y0 Z50 B0 C0\n"
     "(VECOMP PROCESS=face_milling)\n"
@@ -104,6 +111,23 @@ class Machine(Strict):
     (location errors `EX0C`, component errors `EXX` as a constant, table or polynomial)."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [DEMO_MACHINE]})
+
+    _raw: dict[str, Any] | None = PrivateAttr(default=None)
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _keep_raw(cls, data: Any, handler: ModelWrapValidatorHandler[Machine]) -> Machine:
+        """Keep the object as the client wrote it: the core reads (and hashes) that one."""
+        machine = handler(data)
+        if isinstance(data, dict):
+            machine._raw = data
+        return machine
+
+    def raw(self) -> dict[str, Any]:
+        """The machine JSON object as received (else as dumped from the model)."""
+        if self._raw is not None:
+            return self._raw
+        return self.model_dump(mode="json", exclude_unset=True)
 
     name: str | None = None
     description: str | None = None
