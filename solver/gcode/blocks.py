@@ -33,7 +33,9 @@ class ArcInfo:
 @dataclass(slots=True)
 class CycleInfo:
     """A canned-cycle line: drill axis index, its R and bottom levels as word values in program
-    units (the sticky values in effect on this line), retract to R plane (G99) or not (G98)."""
+    units (the sticky values in effect on this line), retract to R plane (G99) or to the initial
+    level (G98: the drill-axis position before the first block of the cycle run, or R if higher;
+    G91 R words are relative to that initial level)."""
 
     drill: int
     r_word: float
@@ -41,6 +43,7 @@ class CycleInfo:
     retract_to_r: bool
     retract_level_is_r: bool  #: after the cycle the drill axis sits at the R level
     repeats: int
+    starts_il: bool  #: this block set the initial level (the drill position before it)
 
 
 @dataclass(slots=True)

@@ -146,6 +146,8 @@ class Interpreter:
         self.retract_to_r = False  # G98
         self.cycle_r: float | None = None
         self.cycle_z: float | None = None
+        self.cycle_il: float | None = None  # initial level of the drill axis (see _cycle)
+        self.cycle_motion: int | None = None
         self.flat: list[float] = []
         self.lines: list[int] = []
         self.kinds: list[int] = []
@@ -422,6 +424,9 @@ class Interpreter:
                 raise GcodeError("cannot use axis values with G80", line=ln)
         elif motion is not None:
             self.motion = motion
+        if self.motion not in CYCLE_G:
+            self.cycle_il = None
+            self.cycle_motion = None
         if g53 and self.motion not in (0, 10) and axis_words:
             raise GcodeError("G53 is only allowed with G0 or G1", line=ln)
         # rs274 (2.9) executes an explicit G0/G1/G2/G3 even without axis words: G0 / G1 as a
@@ -618,7 +623,17 @@ class Interpreter:
         reps = int(reps_f)
         if reps != reps_f or reps < 0:
             raise GcodeError("L word of a canned cycle must be a non-negative integer", line=ln)
-        initial = self.pos[d]
+        # rs274 keeps the initial level of the drill axis from the first cycle block after
+        # a non-cycle motion (across G81 -> G82 switches): G98 retracts to it, and G91 R is
+        # relative to it. A new cycle code needs its bottom word again.
+        starts_il = self.cycle_il is None
+        if starts_il:
+            self.cycle_il = self.pos[d]
+        if self.cycle_motion != self.motion and d not in axis_words:
+            raise GcodeError(f"{dr} value unspecified in canned cycle", line=ln)
+        self.cycle_motion = self.motion
+        initial = self.cycle_il
+        assert initial is not None
         if self.incremental:
             r_level = initial + self.cycle_r * s
             bottom = r_level + self.cycle_z * s
@@ -643,7 +658,7 @@ class Interpreter:
         if reps:
             self._emit(rows, reps, KIND_HOLE, ln, KIND_HOLE)
         info = CycleInfo(d, self.cycle_r, self.cycle_z, self.retract_to_r,
-                         abs(retract - r_level) < 1e-12, reps)
+                         abs(retract - r_level) < 1e-12, reps, starts_il)
         self.blocks.append(Block(idx, first, reps, EVENT_MOTION, self.incremental, s, False,
                                  self.offset_t, cycle=info, feed=self.feed))
         self.pos = pos

@@ -76,6 +76,7 @@ class Writer:
         self.drift = [0.0] * n
         self.r_delta = 0.0  # written minus nominal sticky R of canned cycles (program units)
         self.z_delta = 0.0  # same for the sticky bottom word
+        self.il_applied = 0.0  # `applied` of the drill axis at the cycle's initial level
         self.result = WriteResult(text="")
         self.new_lines: dict[int, str] = {}
         self.eol = next((e for e in data.endings if e), "\n")
@@ -135,11 +136,9 @@ class Writer:
             if b.count == 0:
                 continue
             rows = c[b.first:b.first + b.count]
-            if not (rows - np.asarray(self.applied)).any() and b.cycle is None:
+            if b.cycle is None and not (rows - np.asarray(self.applied)).any():
                 continue  # nothing to change: the line is copied byte for byte
             if b.cycle is not None:
-                if not (rows - np.asarray(self.applied)).any() and not self._sticky_pending():
-                    continue
                 self._cycle(b, rows)
             elif b.replace:
                 self._replace(b, rows)
@@ -153,9 +152,6 @@ class Writer:
             parts.append(endings[k])
         self.result.text = "".join(parts)
         return self.result
-
-    def _sticky_pending(self) -> bool:
-        return self.r_delta != 0.0 or self.z_delta != 0.0
 
     # ------------------------------------------------------------ plain motions
     def _axis_edits(self, b: Block, text: str, words: list[Word], target_c: np.ndarray,
@@ -392,8 +388,10 @@ class Writer:
         s = b.scale
         res = DECIMALS_INCH if s != 1.0 else DECIMALS_MM
         cd = float(c[d])
+        if cy.starts_il:
+            self.il_applied = prev_applied[d]
         if b.incremental:
-            r_want = cy.r_word + (cd - prev_applied[d]) / s
+            r_want = cy.r_word + (cd - self.il_applied) / s
             z_want = cy.z_word
         else:
             r_want = cy.r_word + (cd - self.drift[d]) / s
@@ -427,11 +425,11 @@ class Writer:
         self.z_delta = written[dletter] - cy.z_word
         if cy.retract_level_is_r:
             if b.incremental:
-                new_applied[d] = prev_applied[d] + self.r_delta * s
+                new_applied[d] = self.il_applied + self.r_delta * s
             else:
                 new_applied[d] = self.r_delta * s + self.drift[d]
         else:
-            new_applied[d] = prev_applied[d]
+            new_applied[d] = self.il_applied
         self.applied = new_applied
         self._commit(b, edit.result())
 

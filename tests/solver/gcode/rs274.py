@@ -39,7 +39,12 @@ def run_rs274(text: str, timeout: float = 60.0) -> Rs274Run:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "prog.ngc"
         path.write_bytes(text.encode("utf-8", "surrogateescape"))
-        proc = subprocess.run([RS274, "-g", str(path)], capture_output=True, timeout=timeout,
+        # Tools of zero length: vecomp takes tool offsets from the machine description, so
+        # G43 must not shift rs274's program coordinates (its built-in table has lengths).
+        table = Path(tmp) / "zero.tbl"
+        table.write_text("".join(f"T{t} P{t} Z0 D0 ;\n" for t in range(1, 100)))
+        proc = subprocess.run([RS274, "-t", str(table), "-g", str(path)], capture_output=True,
+                              timeout=timeout,
                               stdin=subprocess.DEVNULL, cwd=tmp)
     out = proc.stdout.decode("utf-8", "replace")
     scale = 1.0
