@@ -131,7 +131,8 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
     if backend not in BACKENDS:
         raise OptionsError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend == "cvxpy":
-        return _cvxpy(stage)
+        d = _cvxpy(stage)
+        return None if d is None else np.minimum(np.maximum(d, stage.lb), stage.ub)
     qp = to_sparse_qp(stage)
     if backend == "clarabel" or (backend == "highs" and not qp.is_lp):
         try:
@@ -146,7 +147,11 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
         z = _osqp(qp)
     else:
         z = _highs(qp)
-    return None if z is None else z[: qp.nd]
+    if z is None:
+        return None
+    # Interior-point and ADMM solutions sit up to ~1e-10 outside a binding bound; bounds are
+    # hard limits (travel, maximum correction), so the result is put back inside them.
+    return np.minimum(np.maximum(z[: qp.nd], stage.lb), stage.ub)
 
 
 class _InaccurateError(SolverError):
