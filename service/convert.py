@@ -118,21 +118,10 @@ def compensation(
     }
     points = None
     if include_points:
-        points = [
-            schemas.Point(
-                line=p.line,
-                axes={k: float(v) for k, v in p.axes.items()},
-                correction={k: float(v) for k, v in p.correction.items()},
-                error=finite_list(p.error),
-                residual=finite_list(p.residual),
-                ratio_linear=finite_or_none(p.ratio_linear),
-                ratio_angular=finite_or_none(p.ratio_angular),
-                flags=list(p.flags),
-                process=p.process,
-                cause=p.cause,
-            )
-            for p in result.points
-        ]
+        # the core's records are plain typed values already (ratios None where undefined):
+        # no per-point validation, which would cost more than the compensation of simple moves;
+        # non-finite floats are written as null by the JSON serializer
+        points = [schemas.Point.model_construct(**vars(p)) for p in result.points]
     return schemas.CompensateResponse(
         program=result.program,
         summary=schemas.Summary.model_validate(summary),

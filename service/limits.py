@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import concurrent.futures
+import os
+import threading
 import time
 from collections.abc import Callable
+from functools import lru_cache
+from typing import TypeVar
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.problems import ComputeTimeLimitError, problem_response
+
+T = TypeVar("T")
 
 
 class BodyLimitMiddleware:
@@ -87,16 +94,21 @@ class Deadline:
         self.seconds = seconds
         self._clock = clock
         self._end = clock() + seconds
+        self._expired = threading.Event()
 
     def remaining(self) -> float:
         return self._end - self._clock()
 
+    def error(self) -> ComputeTimeLimitError:
+        return ComputeTimeLimitError(
+            f"the computation ran past the compute-time limit of {self.seconds:g} s; "
+            "split the program or raise VECOMP_COMPUTE_TIME_LIMIT"
+        )
+
     def check(self) -> None:
-        if self._clock() > self._end:
-            raise ComputeTimeLimitError(
-                f"the computation ran past the compute-time limit of {self.seconds:g} s; "
-                "split the program or raise VECOMP_COMPUTE_TIME_LIMIT"
-            )
+        if self._expired.is_set() or self._clock() > self._end:
+            self._expired.set()
+            raise self.error()
 
     def progress(self) -> Callable[[float], None]:
         """A `progress` callback for the core that stops the computation at the deadline."""
@@ -105,3 +117,24 @@ class Deadline:
             self.check()
 
         return callback
+
+    def run(self, work: Callable[[], T]) -> T:
+        """`work()` on a compute thread; 503 as soon as the deadline passes.
+
+        A computation still running at the deadline is abandoned: the request ends with 503 at
+        once, and the computation stops at its next `check()` / progress callback.
+        """
+        self.check()
+        future = _compute_pool().submit(work)
+        try:
+            return future.result(timeout=max(self.remaining(), 0.0))
+        except concurrent.futures.TimeoutError:
+            self._expired.set()
+            future.cancel()
+            raise self.error() from None
+
+
+@lru_cache(maxsize=1)
+def _compute_pool() -> concurrent.futures.ThreadPoolExecutor:
+    workers = max(2, os.cpu_count() or 1)
+    return concurrent.futures.ThreadPoolExecutor(max_workers=workers, thread_name_prefix="compute")

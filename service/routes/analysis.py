@@ -32,11 +32,14 @@ ERRORS = problems.responses(401, 413, 415, 422, 503)
 
 
 def _chunked(q: np.ndarray, deadline: Deadline, compute: Callable[[np.ndarray], Any]) -> list[Any]:
-    parts = []
-    for start in range(0, len(q), CHUNK):
-        deadline.check()
-        parts.append(compute(q[start : start + CHUNK]))
-    return parts
+    def work() -> list[Any]:
+        parts = []
+        for start in range(0, len(q), CHUNK):
+            deadline.check()
+            parts.append(compute(q[start : start + CHUNK]))
+        return parts
+
+    return deadline.run(work)
 
 
 @router.post(

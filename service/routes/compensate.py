@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from typing import Annotated, Any
 
@@ -205,16 +206,22 @@ def compensate(
     deadline = Deadline(settings.compute_time_limit)
     machine = convert.resolve_machine(body.machine, settings)
     opts = convert.options(body.options, settings)
-    result = api.compensate_program(
-        body.program,
-        machine,
-        strategy=body.strategy or settings.default_strategy,
-        operations=[convert.operation(op) for op in body.operations],
-        options=opts,
-        progress=deadline.progress(),
+    plain = wants_text(request.headers.get("accept"))
+    if plain:  # the per-point records would not be sent
+        opts = dataclasses.replace(opts, include_points=False)
+    operations = [convert.operation(op) for op in body.operations]
+    result = deadline.run(
+        lambda: api.compensate_program(
+            body.program,
+            machine,
+            strategy=body.strategy or settings.default_strategy,
+            operations=operations,
+            options=opts,
+            progress=deadline.progress(),
+        )
     )
     response = convert.compensation(result, opts.include_points)
-    if wants_text(request.headers.get("accept")):
+    if plain:
         headers = summary_headers(response.summary, len(response.warnings))
         return Response(response.program, media_type="text/plain", headers=headers)
     return Response(response.model_dump_json(), media_type="application/json")

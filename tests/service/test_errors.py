@@ -226,3 +226,19 @@ def test_unexpected_errors_are_500_problems_without_traceback(
     monkeypatch.setattr(api, "volumetric_error", broken)
     body = problem(client.post("/v1/volumetric-error", json={"points": [{"X": 1}]}), 500)
     assert "secret" not in body["detail"] and body["kind"] == "internal-error"
+
+
+def test_compute_time_limit_ends_the_request_on_time(
+    app_factory: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import time
+
+    def slow(*args: Any, **kwargs: Any) -> Any:  # a core that never reports progress
+        time.sleep(1.5)
+        raise AssertionError("the result of an abandoned computation is not used")
+
+    monkeypatch.setattr(api, "compensate_program", slow)
+    client = app_factory(compute_time_limit=0.2)
+    start = time.monotonic()
+    problem(client.post("/v1/compensate", json={"program": PROGRAM}), 503, "compute-time-limit")
+    assert time.monotonic() - start < 1.0
