@@ -12,6 +12,7 @@ Trans(p) M(q) Trans(-p) = exp(s q xi) with the unit screw xi = [u, 0] (linear) o
 
 and the body Jacobian column of axis i is c_i Ad(Q_i^-1) xi_i, Q_i being the product of the
 factors to the right of axis i's factor and c_i = -s_i (workpiece) or +s_i (tool).
+The compositions use `solver.poses` (column / row updates instead of 4 x 4 products).
 """
 
 from __future__ import annotations
@@ -21,39 +22,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.machine import Machine
-from solver.transforms import (
-    Array,
-    adjoint_inverse_apply,
-    error_transform,
-    identity,
-    inverse,
-    rotation_xyz,
-    translation,
-    twist_from_transform,
-)
-
-
-def _rodrigues(u: Array, angle: Array) -> Array:
-    """Exact rotation about unit vector u (3,) by angles (N,) rad -> (N, 4, 4)."""
-    K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
-    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-    out = identity(angle.shape)
-    out[:, :3, :3] = np.eye(3) + s * K + (1.0 - c) * (K @ K)
-    return out
+from solver.poses import Poses, rotation_vector_soa
+from solver.transforms import Array, inverse, rotation_xyz, translation
 
 
 @dataclass(frozen=True)
 class _AxisModel:
     column: int
+    letter: str
     rotary: bool
+    base_axis: int  # 0, 1, 2: the base direction the axis moves along or turns about
     direction: float
-    unit: Array  # (3,)
     pivot: Array  # (3,) mm
-    screw: Array  # (6,) unit screw [v, w]
-    location: Array  # (4, 4) Trans(p + delta) R(eps) Trans(-p)-free part, see _actual
+    screw: Array  # (6,) unit screw [v, w] of the nominal axis line
+    location: Array | None  # (4, 4) Trans(p + delta) R(eps), or None when it is the identity
     sign_in_chain: float  # -1 for workpiece axes (inverted in T_wt), +1 for tool axes
     to_command: float  # internal -> command units (rad -> deg)
-    letter: str
+    has_components: bool
 
 
 class Kinematics:
@@ -65,21 +50,26 @@ class Kinematics:
         topo = machine.topology
         self._setup_inv = inverse(machine.setup)
         self._tool = translation(machine.tool_offset)
+        self._tool_offset = np.asarray(machine.tool_offset, dtype=float)
         cal = machine.calibration
         models: dict[str, _AxisModel] = {}
         for col, letter in enumerate(self.axes):
             ax = machine.axes[letter]
             u = ax.unit
-            p = np.array(ax.pivot)
-            screw = np.concatenate([-np.cross(u, p), u]) if ax.rotary else np.concatenate(
-                [u, np.zeros(3)]
+            p = np.array(ax.pivot, dtype=float)
+            screw = (
+                np.concatenate([-np.cross(u, p), u])
+                if ax.rotary
+                else np.concatenate([u, np.zeros(3)])
             )
             loc = cal.location.get(letter, np.zeros(6))
             location = translation(p + loc[:3]) @ rotation_xyz(loc[3:])
+            if ax.rotary is False and not np.any(loc):
+                location = None  # p = 0 for linear axes: the identity
             models[letter] = _AxisModel(
-                col, ax.rotary, float(ax.direction), u, p, screw, location,
-                -1.0 if ax.branch == "workpiece" else 1.0,
-                1.0 / ax.to_internal, letter,
+                col, letter, ax.rotary, int(np.argmax(u)), float(ax.direction), p, screw,
+                location, -1.0 if ax.branch == "workpiece" else 1.0, 1.0 / ax.to_internal,
+                bool(cal.components.get(letter)),
             )  # fmt: skip
         self._models = models
         # factor order of T_wt: workpiece axes outermost first (inverted), then tool axes
@@ -90,58 +80,76 @@ class Kinematics:
         self._tool_from_base = [models[a] for a in topo.tool_from_base]
 
     # -- nominal ---------------------------------------------------------------------------
-    def _motion(self, m: _AxisModel, q: Array) -> Array:
-        """Nominal M(q) conjugated by the pivot: exp(s q xi), (N, 4, 4)."""
+    @staticmethod
+    def _apply_nominal(P: Poses, m: _AxisModel, amount: Array) -> None:
+        """P @ exp(amount * xi): Trans(p) Rot(amount) Trans(-p), or a translation."""
         if m.rotary:
-            R = _rodrigues(m.unit, m.direction * q)
-            # Trans(p) R Trans(-p): translation p - R p
-            R[:, :3, 3] = m.pivot - R[:, :3, :3] @ m.pivot
-            return R
-        return translation(np.outer(m.direction * q, m.unit))
+            P.translate(m.pivot)
+            P.rotate(m.base_axis, amount)
+            P.translate(-m.pivot)
+        else:
+            P.translate_along(m.base_axis, amount)
+
+    def nominal_poses(self, q: Array) -> Poses:
+        """T_wt nominal for q (N, n) internal units."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        P = Poses.constant(self._setup_inv, q.shape[0])
+        for m in self._order:
+            self._apply_nominal(P, m, m.sign_in_chain * m.direction * q[:, m.column])
+        P.translate(self._tool_offset)
+        return P
 
     def nominal_pose(self, q: Array) -> Array:
         """T_wt nominal, (N, 4, 4), for q (N, n) internal units."""
-        q = np.atleast_2d(np.asarray(q, dtype=float))
-        T = np.broadcast_to(self._setup_inv, (q.shape[0], 4, 4)).copy()
-        for m in self._order:
-            G = self._motion(m, q[:, m.column])
-            T = T @ (inverse(G) if m.sign_in_chain < 0 else G)
-        return T @ self._tool
+        return self.nominal_poses(q).matrix()
 
     # -- actual ----------------------------------------------------------------------------
-    def _actual_axis(self, m: _AxisModel, q: Array) -> tuple[Array, Array]:
-        """T_i(q) = Trans(p + delta) R(eps) M(q) Trans(-p) E(e(q)), and the outside mask."""
+    def _apply_actual(self, P: Poses, m: _AxisModel, q: Array) -> Array:
+        """P @ Trans(p + delta) R(eps) M(q) Trans(-p) E(e(q)); returns the outside mask."""
+        if m.location is not None:
+            P.apply_constant(m.location)
         if m.rotary:
-            M = _rodrigues(m.unit, m.direction * q)
-            M[:, :3, 3] = -(M[:, :3, :3] @ m.pivot)  # M(q) Trans(-p)
+            P.rotate(m.base_axis, m.direction * q)
+            P.translate(-m.pivot)
         else:
-            M = translation(np.outer(m.direction * q, m.unit))
+            P.translate_along(m.base_axis, m.direction * q)
+        if not m.has_components:
+            return np.zeros(q.shape[0], dtype=bool)
         e, outside = self.machine.calibration.component_errors(m.letter, q * m.to_command)
-        return m.location @ M @ error_transform(e), outside
+        for axis in range(3):
+            if np.any(e[:, axis]):
+                P.translate_along(axis, e[:, axis])
+        for axis in range(3):
+            if np.any(e[:, 3 + axis]):
+                P.rotate(axis, e[:, 3 + axis])
+        return outside
 
-    def actual_pose(self, q: Array) -> tuple[Array, Array]:
-        """T_wt with all errors, (N, 4, 4), and a mask (N,) of points outside a calibrated table."""
+    def actual_poses(self, q: Array) -> tuple[Poses, Array]:
+        """T_wt with all errors, and a mask (N,) of points outside a calibrated table."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         n_pts = q.shape[0]
         outside = np.zeros(n_pts, dtype=bool)
-        T_bw = identity((n_pts,))
+        T_bw = Poses.identity(n_pts)
         for m in self._wp_from_base:
-            T, o = self._actual_axis(m, q[:, m.column])
-            T_bw = T_bw @ T
-            outside |= o
-        T_bw = T_bw @ self.machine.setup
-        T_bt = identity((n_pts,))
+            outside |= self._apply_actual(T_bw, m, q[:, m.column])
+        T_bw.apply_constant(self.machine.setup)
+        T_bt = Poses.identity(n_pts)
         for m in self._tool_from_base:
-            T, o = self._actual_axis(m, q[:, m.column])
-            T_bt = T_bt @ T
-            outside |= o
-        return inverse(T_bw) @ T_bt @ self._tool, outside
+            outside |= self._apply_actual(T_bt, m, q[:, m.column])
+        T_bt.translate(self._tool_offset)
+        return T_bw.relative(T_bt), outside
+
+    def actual_pose(self, q: Array) -> tuple[Array, Array]:
+        """T_wt with all errors, (N, 4, 4), and the outside mask (N,)."""
+        P, outside = self.actual_poses(q)
+        return P.matrix(), outside
 
     # -- error and Jacobian ----------------------------------------------------------------
     def residual_twist(self, q_desired: Array, q_command: Array) -> tuple[Array, Array]:
         """twist(T_nom(q_desired)^-1 T_act(q_command)), (N, 6) mm/rad in the DCL frame; outside."""
-        T_act, outside = self.actual_pose(q_command)
-        return twist_from_transform(inverse(self.nominal_pose(q_desired)) @ T_act), outside
+        T_act, outside = self.actual_poses(q_command)
+        D = self.nominal_poses(q_desired).relative(T_act)
+        return np.concatenate([D.t, rotation_vector_soa(D.R)]).T.copy(), outside
 
     def error_twist(self, q: Array) -> tuple[Array, Array]:
         """Volumetric error twist [EXV..ECV] (N, 6) at commands q, and the outside mask."""
@@ -152,12 +160,21 @@ class Kinematics:
         q = np.atleast_2d(np.asarray(q, dtype=float))
         n_pts = q.shape[0]
         J = np.zeros((n_pts, 6, len(self.axes)))
-        Q = np.broadcast_to(self._tool, (n_pts, 4, 4)).copy()  # product right of the factor
+        Q = Poses.constant(self._tool, n_pts)  # product of the factors right of the current one
         for m in reversed(self._order):
-            xi = np.broadcast_to(m.screw, (n_pts, 6))
-            J[:, :, m.column] = (m.sign_in_chain * m.direction) * adjoint_inverse_apply(Q, xi)
-            G = self._motion(m, q[:, m.column])
-            Q = (inverse(G) if m.sign_in_chain < 0 else G) @ Q
+            v, w = m.screw[:3], m.screw[3:]
+            c = m.sign_in_chain * m.direction
+            # Ad(Q^-1) xi = [R^T (v - t x w); R^T w]
+            v_minus = v[:, None] - np.cross(Q.t, w, axis=0)
+            J[:, :3, m.column] = c * Q.transpose_apply(v_minus).T
+            J[:, 3:, m.column] = c * Q.transpose_apply(w).T
+            amount = c * q[:, m.column]
+            if m.rotary:
+                Q.pre_translate(-m.pivot)
+                Q.pre_rotate(m.base_axis, amount)
+                Q.pre_translate(m.pivot)
+            else:
+                Q.pre_translate_along(m.base_axis, amount)
         return J
 
     # -- unit conversion -------------------------------------------------------------------
