@@ -161,15 +161,19 @@ class Interpreter:
         self.tcp_region: str | None = None  # set while passing a TCP region through
         self.sub_region: str | None = None  # set while passing a subroutine definition through
         self.tainted_by: int | None = None
+        self.contents: list[str] = []
+        self.cur = 0  # 0-based index of the line being interpreted
 
     # ----------------------------------------------------------------- driver
     def run(self, text: str) -> ProgramData:
         contents, endings = split_lines(text)
         plain = PLAIN_LINE_RE.fullmatch
         findall = WORD_RE.findall
+        self.contents = contents
         for idx, content in enumerate(contents):
             if self.ended:
                 continue
+            self.cur = idx
             ln = idx + 1
             if self.tainted_by is not None:
                 self.passthrough.append(
@@ -286,14 +290,16 @@ class Interpreter:
             f"{what}: axis words are tool-tip coordinates, not axis commands", line=ln,
             column=col + 1)
         if self.opt.passthrough_unsupported:
-            self.passthrough.append(PassedLine(ln, err.detail))
             self.tcp_region = f"the {what} region opened on line {ln}"
             raise _RefusalError(err, moves=False) from None
         raise _RefusalError(err, moves=True)
 
     # ------------------------------------------------------------ one block
     def _col(self, spans: list[Word] | None, k: int) -> int | None:
-        return spans[k].start + 1 if spans is not None else None
+        if spans is None:
+            # Fast-path lines carry no spans: tokenize again, only to name the column.
+            spans = tokenize_line(self.contents[self.cur], self.cur + 1).words
+        return spans[k].start + 1 if k < len(spans) else None
 
     def _block(self, idx: int, ln: int, words: list[tuple[str, str]],
                spans: list[Word] | None) -> None:
