@@ -63,8 +63,8 @@ class Kinematics:
                 else np.concatenate([u, np.zeros(3)])
             )
             loc = cal.location.get(letter, np.zeros(6))
-            location = translation(p + loc[:3]) @ rotation_xyz(loc[3:])
-            if ax.rotary is False and not np.any(loc):
+            location: Array | None = translation(p + loc[:3]) @ rotation_xyz(loc[3:])
+            if not ax.rotary and not np.any(loc):
                 location = None  # p = 0 for linear axes: the identity
             models[letter] = _AxisModel(
                 col, letter, ax.rotary, int(np.argmax(u)), float(ax.direction), p, screw,
