@@ -26,8 +26,8 @@ XYZBC = ("X", "Y", "Z", "B", "C")
 
 def test_absolute_incremental_and_modal_continuation() -> None:
     p = read_program("G0 X1 Y2\nG1 Z-1 F100\nX3\nG91 X1 Y1\nZ.5\nG90 X0\n", XYZ)
-    np.testing.assert_allclose(p.positions, [[1, 2, 0], [1, 2, -1], [3, 2, -1], [4, 3, -1],
-                                             [4, 3, -0.5], [0, 3, -0.5]])
+    want = np.array([[1, 2, 0], [1, 2, -1], [3, 2, -1], [4, 3, -1], [4, 3, -0.5], [0, 3, -0.5]])
+    np.testing.assert_allclose(p.positions, want)
     assert p.line.tolist() == [1, 2, 3, 4, 5, 6]
     assert p.kind.tolist() == [KIND_RAPID] + [KIND_FEED] * 5
     assert p.positions.dtype == np.float64 and p.line.dtype == np.int64 and p.kind.dtype == np.int8
@@ -35,7 +35,7 @@ def test_absolute_incremental_and_modal_continuation() -> None:
 
 def test_inch_converted_rotary_not() -> None:
     p = read_program("G20\nG0 X1 B10\nG21 X1\n", XYZBC)
-    np.testing.assert_allclose(p.positions, [[25.4, 0, 0, 10, 0], [1, 0, 0, 10, 0]])
+    np.testing.assert_allclose(p.positions, np.array([[25.4, 0, 0, 10, 0], [1, 0, 0, 10, 0]]))
     assert p.units == "inch"
     assert read_program("G21 G0 X1", XYZ).units == "mm"
 

@@ -53,7 +53,7 @@ def test_markers() -> None:
         ("G0 @1.5 ^0", 4, UnsupportedGcodeError),
     ],
 )
-def test_errors_name_line_and_column(text: str, column: int, error: type) -> None:
+def test_errors_name_line_and_column(text: str, column: int, error: type[GcodeError]) -> None:
     with pytest.raises(error) as info:
         tokenize_line(text, 7)
     assert info.value.line == 7 and info.value.column == column
