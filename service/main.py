@@ -7,6 +7,7 @@ from fastapi import FastAPI
 from service import openapi, problems
 from service.limits import BodyLimitMiddleware
 from service.routes import analysis, catalog, compensate, meta
+from service.schemas import Options
 from service.settings import Settings, get_settings
 from solver import __version__
 
@@ -14,6 +15,7 @@ from solver import __version__
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The application, configured by `settings` (default: from VECOMP_* environment variables)."""
     settings = settings or get_settings()
+    Options.model_validate(settings.default_options)  # fail at startup, not on every request
     app = FastAPI(
         title="vecomp",
         version=__version__,

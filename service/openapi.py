@@ -30,8 +30,14 @@ each operation:
 
     (VECOMP PROCESS=face_milling)
     (VECOMP PROCESS=flank_milling CONE_AXIS=0,-0.5,0.866)
-    (VECOMP PROCESS=custom RELEVANT=EZV,EAV,EBV)
+    (VECOMP PROCESS=slot_milling FEED_FRAME=true)
+    ; VECOMP PROCESS=custom RELEVANT=EZV,EAV,EBV
     (VECOMP PROCESS=all)
+
+A directive is a comment, `(...)` or `;`, any case, starting with the word `VECOMP` and holding
+blank-separated `KEY=VALUE` pairs; `PROCESS=` is required (a directive without it, or with an
+unknown process, is a 422 naming its line and column). It applies from its line to the next
+directive; `operations` given in the request take precedence over directives for their lines.
 
 Processes: `all`, `face_milling`, `drilling`, `slot_milling`, `flank_milling`, `custom`
 (`GET /v1/processes` lists their relevant components and filtration matrices).

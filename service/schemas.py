@@ -46,7 +46,7 @@ DEMO_MACHINE: dict[str, Any] = {
 
 EXAMPLE_PROGRAM = (
     "%\n"
-    "(VECOMP EXAMPLE)\n"
+    "(FACE MILLING ON THE DEMO MACHINE)\n"
     "G21 G90 G94\n"
     "G0 X0 Y0 Z50 B0 C0\n"
     "(VECOMP PROCESS=face_milling)\n"

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from fastapi.testclient import TestClient
+
 from service.export_openapi import document, main, render
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -53,3 +55,15 @@ def test_schema_documents_every_operation_and_example() -> None:
                         path,
                         status,
                     )
+
+
+def test_request_examples_are_accepted(client: TestClient) -> None:
+    components = document()["components"]["schemas"]
+    for name, path in [
+        ("CompensateRequest", "/v1/compensate"),
+        ("VolumetricErrorRequest", "/v1/volumetric-error"),
+        ("CompensabilityRequest", "/v1/compensability"),
+    ]:
+        for example in components[name]["examples"]:
+            response = client.post(path, json=example)
+            assert response.status_code == 200, (name, response.text)
