@@ -58,7 +58,11 @@ class _LineEdit:
 
     def result(self) -> str:
         out = self.text
-        for start, end, new in sorted(self.edits, key=lambda e: (e[0], e[1]), reverse=True):
+        # Right to left; of two inserts at one column the later one is applied first, so the
+        # text reads in the order the edits were made.
+        order = sorted(range(len(self.edits)), key=lambda k: (self.edits[k][:2], k), reverse=True)
+        for k in order:
+            start, end, new = self.edits[k]
             out = out[:start] + new + out[end:]
         return out
 
@@ -98,12 +102,14 @@ class Writer:
         return text, tokenize_line(text, b.index + 1).words
 
     @staticmethod
-    def _style(text: str, words: list[Word]) -> tuple[bool, str]:
+    def _style(text: str, words: list[Word], at: int | None = None) -> tuple[bool, str]:
+        """(lower-case letters?, separator) for words inserted after column `at`: no blank
+        only where the line glues its words together (`g1x3y4`)."""
         lower = any(text[w.start].islower() for w in words if text[w.start].isalpha())
-        sep = " " if any(text[w.start - 1:w.start].isspace() for w in words[1:]) else ""
-        if not words[1:] and words:
-            sep = " " if " " in text else ""
-        return lower, sep
+        anchor = next((w for w in words if w.end == at), None)
+        if anchor is None or anchor.start == 0:
+            return lower, " "
+        return lower, " " if text[anchor.start - 1].isspace() else ""
 
     def _word_value(self, i: int, b: Block, v: float, c: float, prev_applied: float) -> float:
         """Unrounded new word value for nominal word value `v` (program units)."""
@@ -136,7 +142,7 @@ class Writer:
             if b.count == 0:
                 continue
             rows = c[b.first:b.first + b.count]
-            if b.cycle is None and not (rows - np.asarray(self.applied)).any():
+            if b.cycle is None and self._unchanged(b, rows):
                 continue  # nothing to change: the line is copied byte for byte
             if b.cycle is not None:
                 self._cycle(b, rows)
@@ -153,6 +159,17 @@ class Writer:
         self.result.text = "".join(parts)
         return self.result
 
+    def _unchanged(self, b: Block, rows: np.ndarray) -> bool:
+        """True when no word of the block can change: every correction equals what is already
+        applied (axes without words) and what absolute words already express (the G92 drift,
+        or zero for G53 machine coordinates)."""
+        if (rows - np.asarray(self.applied)).any():
+            return False
+        if b.incremental and not b.g53:
+            return True
+        base = np.zeros(self.n) if b.g53 else np.asarray(self.drift)
+        return not (rows - base).any()
+
     # ------------------------------------------------------------ plain motions
     def _axis_edits(self, b: Block, text: str, words: list[Word], target_c: np.ndarray,
                     edit: _LineEdit, skip: frozenset[int] = frozenset()) -> list[float]:
@@ -161,9 +178,9 @@ class Writer:
         row = self.d.positions[b.first + b.count - 1] if b.count else self._prev(b)
         by_letter = {w.letter: w for w in words}
         new_applied = list(self.applied)
-        lower, sep = self._style(text, words)
         axis_ends = [w.end for w in words if w.letter in "XYZABC"]
         insert_at = max(axis_ends) if axis_ends else (words[-1].end if words else len(text))
+        lower, sep = self._style(text, words, insert_at)
         inserts: list[str] = []
         for i, a in enumerate(axes):
             if i in skip:
@@ -194,7 +211,7 @@ class Writer:
                 if abs(new - round_to(v, res)) < 0.5 * 10.0 ** -res:
                     continue
                 letter = a.lower() if lower else a
-                inserts.append(f"{sep or ' '}{letter}{format_number(new, res)}")
+                inserts.append(f"{sep}{letter}{format_number(new, res)}")
                 self.result.inserted_words += 1
                 new_applied[i] = self._applied_after(i, b, v, new, self.applied[i])
         if inserts:
@@ -245,7 +262,7 @@ class Writer:
             if abs(round_to(r, dec) - rw.value) >= 0.5 * 10.0 ** -dec:
                 edit.replace(rw.num_start, rw.end, format_number(r, dec, rw.number))
         else:
-            lower, sep = self._style(text, words)
+            lower, sep = self._style(text, words, max(x.end for x in words))
             for k, letter in ((0, li), (1, lj)):
                 if arc.absolute_center:
                     ax = (i, j)[k]
@@ -259,7 +276,7 @@ class Writer:
                         edit.replace(w.num_start, w.end, format_number(val, dec, w.number))
                 elif abs(round_to(val, res)) > 0:
                     pos = max(x.end for x in words)
-                    edit.replace(pos, pos, f"{sep or ' '}{letter.lower() if lower else letter}"
+                    edit.replace(pos, pos, f"{sep}{letter.lower() if lower else letter}"
                                  f"{format_number(val, res)}")
         # Deviation of the kept arc from the nominal arc moved by the interpolated correction.
         nominal_angle = arcs.sweep((p0[i], p0[j]), (p1[i], p1[j]), arc.center, arc.cw, arc.turns)
@@ -276,8 +293,8 @@ class Writer:
     # ------------------------------------------------------- generated pieces
     def _replace(self, b: Block, rows_c: np.ndarray) -> None:
         text, words = self._tokens(b)
-        lower, sep = self._style(text, words)
-        sep = sep or " "
+        lower, _ = self._style(text, words)
+        sep = " " if any(ch.isspace() for ch in text) else ""
         axes = self.d.axes
         pos = self.d.positions
         prev = self._prev(b)
@@ -397,7 +414,8 @@ class Writer:
             r_want = cy.r_word + (cd - self.drift[d]) / s
             z_want = cy.z_word + (cd - self.drift[d]) / s
         by_letter = {w.letter: w for w in words}
-        lower, sep = self._style(text, words)
+        anchor = max((x.end for x in words if x.letter in "XYZABCR"), default=words[-1].end)
+        lower, sep = self._style(text, words, anchor)
         dletter = self.d.axes[d]
         written: dict[str, float] = {}
         for letter, want, nominal, delta in (("R", r_want, cy.r_word, self.r_delta),
@@ -415,10 +433,8 @@ class Writer:
                 if abs(new - (nominal + delta)) < 0.5 * 10.0 ** -res:
                     new = nominal + delta
                 else:
-                    pos = max((x.end for x in words if x.letter in "XYZABCR"),
-                              default=words[-1].end)
                     shown = letter.lower() if lower else letter
-                    edit.replace(pos, pos, f"{sep or ' '}{shown}{format_number(new, res)}")
+                    edit.replace(anchor, anchor, f"{sep}{shown}{format_number(new, res)}")
                     self.result.inserted_words += 1
             written[letter] = new
         self.r_delta = written["R"] - cy.r_word
