@@ -199,16 +199,19 @@ class Writer:
                     edit.replace(w.num_start, w.end, format_number(new, dec, w.number))
                 new_applied[i] = self._applied_after(i, b, v, new, self.applied[i])
             else:
-                if ci == self.applied[i] and not b.g53:
+                if ci == self.applied[i]:
                     continue
+                # `actual`: the value this axis already has, as a word of this block would say.
                 if b.incremental and not b.g53:
-                    v = 0.0
+                    v = actual = 0.0
                 elif b.g53:
                     v = row[i] / s
+                    actual = v + self.applied[i] / s
                 else:
                     v = (row[i] - b.offset[i]) / s
+                    actual = v + (self.applied[i] - self.drift[i]) / s
                 new = round_to(self._word_value(i, b, v, ci, self.applied[i]), res)
-                if abs(new - round_to(v, res)) < 0.5 * 10.0 ** -res:
+                if abs(new - actual) < 0.5 * 10.0 ** -res:
                     continue
                 letter = a.lower() if lower else a
                 inserts.append(f"{sep}{letter}{format_number(new, res)}")

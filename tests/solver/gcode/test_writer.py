@@ -211,3 +211,11 @@ def test_generated_programs_move_by_the_corrections(moves: list, inch: bool, see
     out = p.write(corr, None).text
     _assert_moved_by(p, corr, out, XYZBC)
     assert all("e" not in n.lower() for n in _numbers(out))
+
+
+def test_absent_axis_returns_when_the_correction_goes_back_to_zero() -> None:
+    p = read_program("G1 X1 Y1 F100\nY2\nY3\n", XYZ)
+    corr = np.array([[0.01, 0, 0], [0.01, 0, 0], [0, 0, 0]])
+    out = p.write(corr, None).text
+    assert out == "G1 X1.0100 Y1 F100\nY2\nY3 X1.0000\n"
+    _assert_moved_by(p, corr, out, XYZ)
