@@ -10,7 +10,7 @@ d[k * n + i] = delta[k, i] of the k-th point of a window), either
 Backends:
 
 * "clarabel" (default): the Clarabel interior-point solver called directly on the generic sparse
-  form (see `to_sparse_qp`), tolerances 1e-10. When Clarabel does not reach them (AlmostSolved
+  form (see `to_sparse_qp`), tolerances 1e-12. When Clarabel does not reach them (AlmostSolved
   with violations > 1e-9, NumericalError, AlmostPrimalInfeasible, ...), which happens on
   degenerate windows, an LP stage is re-solved by HiGHS and an LSQ stage by OSQP.
 * "osqp": OSQP through qpsolvers, polishing on, eps 1e-10. ADMM stalls on plain LPs, so L1
@@ -42,6 +42,9 @@ from solver.errors import OptionsError, SolverError
 
 BACKENDS = ("clarabel", "osqp", "highs", "cvxpy")
 TOL = 1e-10
+# Clarabel needs 1e-12 to reach 1e-9 relative objective agreement on degenerate windows
+# (measured 2e-8 at 1e-10, 2e-10 at 1e-12).
+CLARABEL_TOL = 1e-12
 OSQP_MAX_ITER = 100_000
 PROX_OUTER = 100
 
@@ -182,9 +185,9 @@ def _clarabel(qp: SparseQP) -> np.ndarray | None:
         cones.append(clarabel.NonnegativeConeT(nin))
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    settings.tol_gap_abs = TOL
-    settings.tol_gap_rel = TOL
-    settings.tol_feas = TOL
+    settings.tol_gap_abs = CLARABEL_TOL
+    settings.tol_gap_rel = CLARABEL_TOL
+    settings.tol_feas = CLARABEL_TOL
     settings.tol_ktratio = 1e-8
     settings.max_iter = 400
     P = sp.triu(qp.P, format="csc")
@@ -332,9 +335,9 @@ def _cvxpy(stage: Stage) -> np.ndarray | None:
         prob.solve(
             solver=cp.CLARABEL,
             canon_backend=cp.SCIPY_CANON_BACKEND,
-            tol_gap_abs=TOL,
-            tol_gap_rel=TOL,
-            tol_feas=TOL,
+            tol_gap_abs=CLARABEL_TOL,
+            tol_gap_rel=CLARABEL_TOL,
+            tol_feas=CLARABEL_TOL,
             max_iter=400,
         )
     except cp.error.SolverError as exc:

@@ -5,15 +5,17 @@
    (`window.solve_points` without direction rules); their reached reduced residual becomes
    their target for the windows.
 3. Direction rules are checked over the whole path (vectorized). Every violated step gets a
-   window of +-W points; overlapping or touching windows are merged and each is solved as one
-   coupled sparse problem against its frozen outside neighbours. Steps still violated (at window
-   edges) and windows that are infeasible against their frozen neighbours (checked exactly by
-   interval propagation, `direction.window_feasible`) are retried with W doubled, up to the
+   window of +-W points; a window edge never cuts an idle run of a held or monotone axis (it is
+   moved to the run's end), overlapping or touching windows are merged, and each window is
+   solved as one coupled sparse problem against its frozen outside neighbours.
+4. A window result is accepted only if no direction rule to a frozen neighbour is active
+   (slack <= EDGE_TOL). Then the window's KKT conditions and those of the outside points (at their
+   own optimum, or in other accepted windows with slack edges) together are those of the whole
+   path, so the result is the global coupled (lexicographic) optimum. Windows with an active
+   edge, windows infeasible against their neighbours (checked exactly by interval propagation,
+   `direction.window_feasible`) and steps still violated are retried with W doubled, up to the
    whole path: that one is always feasible when 0 lies within the bounds, since delta = 0
-   satisfies every direction rule. A window that is feasible but can only be solved relaxed
-   (the direction rules force a residual) is accepted: its relaxed optimum is lexicographic
-   within the window (against the frozen neighbours), not over the whole path; widening would
-   rarely lower that residual and would make the repair a whole-path QP.
+   satisfies every direction rule.
 """
 
 from __future__ import annotations
@@ -38,18 +40,80 @@ AT_BOUND_REL = 1e-12
 # Solutions of the general (interior-point) solver are within ~1e-10 of a binding bound; they are
 # clipped onto the feasible side, and at_bound uses this looser tolerance for them.
 AT_BOUND_GENERAL = 1e-9
+# A direction rule to a frozen neighbour with less slack than this (relative to 1 + |step|,
+# internal units) counts as active: interior-point solutions leave ~1e-10 on binding rows.
+EDGE_TOL = 1e-8
 
 
-def _merge(centres: np.ndarray, half: int, N: int) -> list[tuple[int, int]]:
-    """Windows [k - half, k + 2 + half) around violated steps k, merged when they touch."""
+def _windows(
+    centres: np.ndarray, half: int, N: int, run_start: np.ndarray, run_end: np.ndarray
+) -> list[tuple[int, int]]:
+    """Windows [k - half, k + 2 + half) around violated steps k, edges moved out of idle runs,
+    merged when they overlap or touch (a shared step would couple them).
+
+    run_start / run_end: (N-1,) first / last step of the idle run containing each step (the step
+    itself where it is not idle).
+    """
+    c = np.unique(centres)
+    a = np.maximum(0, c - half)
+    b = np.minimum(N, c + 2 + half)
+    # Left edge step a-1 inside an idle run: start at the run's first step (its left point).
+    lft = a > 0
+    a[lft] = np.minimum(a[lft], run_start[a[lft] - 1])
+    rgt = b < N
+    b[rgt] = np.maximum(b[rgt], np.minimum(N, run_end[b[rgt] - 1] + 2))
+    order = np.argsort(a, kind="stable")
     out: list[tuple[int, int]] = []
-    for k in np.unique(centres):
-        a, b = max(0, int(k) - half), min(N, int(k) + 2 + half)
-        if out and a <= out[-1][1]:
-            out[-1] = (out[-1][0], max(out[-1][1], b))
+    for lo, hi in zip(a[order].tolist(), b[order].tolist(), strict=True):
+        if out and lo <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], hi))
         else:
-            out.append((a, b))
+            out.append((lo, hi))
     return out
+
+
+def _idle_runs(rules: direction.StepRules) -> tuple[np.ndarray, np.ndarray]:
+    """First and last step of the idle run through each step (see `_windows`)."""
+    sticky = np.any(rules.hold | ((rules.sign != 0) & (rules.const == 0)), axis=1)
+    K = sticky.size
+    idx = np.arange(K)
+    start = np.maximum.accumulate(np.where(sticky, -1, idx))  # last non-idle step <= k
+    start = np.where(sticky, start + 1, idx)
+    end = np.minimum.accumulate(np.where(sticky, K, idx)[::-1])[::-1]  # first non-idle >= k
+    end = np.where(sticky, end - 1, idx)
+    return start, end
+
+
+def _edges_bind(
+    rules: direction.StepRules,
+    delta: np.ndarray,
+    a: int,
+    b: int,
+    results: tuple[np.ndarray | None, ...],
+) -> bool:
+    """Whether a direction rule between window [a, b) and a frozen neighbour is active.
+
+    results: the window's corrections (K, n), and for a relaxed result also its phase-1
+    minimizer: a lexicographic result is the global one only if neither phase is shaped by the
+    neighbours. A hold across the edge always counts as active.
+    """
+    N = delta.shape[0]
+    for d in results:
+        if d is None:
+            continue
+        edges = []
+        if a > 0:
+            edges.append((a - 1, delta[a - 1], d[0]))
+        if b < N:
+            edges.append((b - 1, d[-1], delta[b]))
+        for k, before, after in edges:
+            if rules.hold[k].any():
+                return True
+            sg, c = rules.sign[k], rules.const[k]
+            slack = sg * (c + after - before)
+            if np.any((sg != 0) & (slack <= EDGE_TOL * (1.0 + np.abs(c)))):
+                return True
+    return False
 
 
 def solve(
@@ -144,33 +208,37 @@ def _repair(
 ) -> None:
     """Window repair of direction violations, in place on delta / general / repaired (N,)."""
     N = delta.shape[0]
+    run_start, run_end = _idle_runs(data.rules)
     pending = np.flatnonzero(direction.violations(data.rules, delta).any(axis=1))
     while pending.size:
         whole = 2 * half + 2 >= N
         retry: list[int] = []
-        for a, b in _merge(pending, half, N):
-            if whole:
-                a, b = 0, N
-            if not (a == 0 and b == N) and not direction.window_feasible(
+        windows = [(0, N)] if whole else _windows(pending, half, N, run_start, run_end)
+        for a, b in windows:
+            full = a == 0 and b == N
+            in_window = pending[(pending >= a - 1) & (pending < b)]
+            if not full and not direction.window_feasible(
                 data.rules, data.lower, data.upper, delta, a, b
             ):
                 # The frozen neighbours leave no room: only a wider window can help.
-                retry.extend(int(k) for k in pending[(pending >= a) & (pending < b)])
+                retry.extend(in_window.tolist())
                 continue
             r = solve_points(data, np.arange(a, b), delta, backend, (a, b))
             if r.d is None:
-                if not (a == 0 and b == N):
-                    retry.extend(int(k) for k in pending[(pending >= a) & (pending < b)])
+                if not full:
+                    retry.extend(in_window.tolist())
                     continue
                 raise OptionsError(
                     "bounds and direction constraints admit no correction on this path "
                     "(0 is outside the bounds somewhere)"
                 )
+            if not full and _edges_bind(data.rules, delta, a, b, (r.d, r.phase1)):
+                # A frozen neighbour shapes the result: not the global optimum yet.
+                retry.extend(in_window.tolist())
+                continue
             delta[a:b] = r.d
             general[a:b] = True
             repaired[a:b] = True
-            if whole:
-                break
         now = np.flatnonzero(direction.violations(data.rules, delta).any(axis=1))
         pending = np.union1d(now, np.array(retry, dtype=np.intp))
         if whole:

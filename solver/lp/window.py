@@ -56,10 +56,14 @@ class PathData:
 
 @dataclass
 class PointsResult:
-    """kind: "exact" | "relaxed" | "infeasible"; d: (K, n) or None when infeasible."""
+    """kind: "exact" | "relaxed" | "infeasible"; d: (K, n) or None when infeasible.
+
+    phase1: (K, n) the phase-1 minimizer of a relaxed result (its edges matter too), else None.
+    """
 
     kind: str
     d: np.ndarray | None
+    phase1: np.ndarray | None = None
 
 
 def _point_rows(
@@ -187,9 +191,10 @@ def solve_points(
             np.concatenate([h, reached + data.tau, -reached + data.tau]), lb, ub,
         )  # fmt: skip
         d2 = solve_stage(phase2, backend)
+    p1 = d1.reshape(K, n)
     if d2 is None:
-        return PointsResult("relaxed", d1.reshape(K, n))
-    return PointsResult("relaxed", _clip(d2, lb, ub).reshape(K, n))
+        return PointsResult("relaxed", p1, p1)
+    return PointsResult("relaxed", _clip(d2, lb, ub).reshape(K, n), p1)
 
 
 def _clip(d: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
