@@ -210,7 +210,9 @@ program = "\n".join([
     "G0 Z50",
     "M30",
 ]) + "\n"
+n_lines = len(program.splitlines())
 body = json.dumps({"program": program, "machine": machine, "strategy": "optimized",
+                   "operations": [{"lines": [1, n_lines], "process": "face_milling"}],
                    "options": {"include_points": True}}).encode()
 req = urllib.request.Request(base + "/v1/compensate", data=body, method="POST",
                              headers={"Content-Type": "application/json", "Accept": "application/json"})
@@ -232,7 +234,10 @@ first = out.splitlines()[0]
 print(f"first line: {first[:160]}")
 if not first.startswith("(VECOMP-COMPENSATED"):
     sys.exit("first line of the compensated program is not a '(VECOMP-COMPENSATED ...' comment")
-print("summary:", json.dumps(data.get("summary"))[:400])
+summary = data.get("summary")
+if not isinstance(summary, dict) or "points" not in summary:
+    sys.exit(f"response has no summary with 'points': {text[:2000]}")
+print("summary:", json.dumps(summary)[:400])
 PY
 
 # --------------------------------------------------------------------------- 5. image checks
