@@ -332,18 +332,33 @@ def _cvxpy(stage: Stage) -> np.ndarray | None:
         objective = cp.Minimize(cp.sum_squares(stage.R @ x - stage.r))
     prob = cp.Problem(objective, cons)
     try:
-        prob.solve(
-            solver=cp.CLARABEL,
-            canon_backend=cp.SCIPY_CANON_BACKEND,
-            tol_gap_abs=CLARABEL_TOL,
-            tol_gap_rel=CLARABEL_TOL,
-            tol_feas=CLARABEL_TOL,
-            max_iter=400,
-        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "may be inaccurate": checked below instead
+            prob.solve(
+                solver=cp.CLARABEL,
+                canon_backend=cp.SCIPY_CANON_BACKEND,
+                tol_gap_abs=CLARABEL_TOL,
+                tol_gap_rel=CLARABEL_TOL,
+                tol_feas=CLARABEL_TOL,
+                max_iter=400,
+            )
     except cp.error.SolverError as exc:
         raise SolverError(f"cvxpy/Clarabel failed: {exc}") from exc
     if prob.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
         return None
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or d.value is None:
         raise SolverError(f"cvxpy/Clarabel ended with status {prob.status}")
-    return np.asarray(d.value).reshape(-1)
+    x_val = np.asarray(d.value).reshape(-1)
+    if prob.status == cp.OPTIMAL_INACCURATE and _stage_violation(stage, x_val) > 1e-9:
+        raise SolverError("cvxpy/Clarabel: inaccurate solution violates the constraints")
+    return x_val
+
+
+def _stage_violation(stage: Stage, d: np.ndarray) -> float:
+    """Largest constraint violation of d in a stage (absolute, in the rows' units)."""
+    v = [0.0, float(np.max(stage.lb - d)), float(np.max(d - stage.ub))]
+    if stage.Aeq.shape[0]:
+        v.append(float(np.max(np.abs(stage.Aeq @ d - stage.beq))))
+    if stage.G.shape[0]:
+        v.append(float(np.max(stage.G @ d - stage.h)))
+    return max(v)
