@@ -38,6 +38,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+# Imported eagerly: HiGHS is also Clarabel's fallback, and importing scipy.optimize (~1 s) in
+# the middle of a solve would be charged to whichever window first needs it.
+from scipy.optimize import linprog
+
 from solver.errors import OptionsError, SolverError
 
 BACKENDS = ("clarabel", "osqp", "highs", "cvxpy")
@@ -288,8 +292,6 @@ def _osqp_lp(qp: SparseQP) -> np.ndarray | None:
 
 
 def _highs(qp: SparseQP) -> np.ndarray | None:
-    from scipy.optimize import linprog
-
     res = linprog(
         qp.c,
         A_ub=qp.G if qp.G.shape[0] else None,

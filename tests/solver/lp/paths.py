@@ -34,9 +34,12 @@ def reversing_path(
     bound: float = 1.0,
     policy: str = "monotone",
     idle_axis: int | None = None,
+    idle_span: tuple[float, float] | None = None,
 ) -> CompensationLP:
     """A path whose axes reverse several times, with smooth equations and errors that push
     the per-point optimum across the reversals (vertex switches give jumps of ~0.05).
+    idle_axis: that axis stands still, over the whole path or only for t in idle_span (it moves
+    before and after, so monotone, hold and free differ there).
     """
     t = np.linspace(0.0, 1.0, N)
     freq = rng.integers(1, 4, size=n)
@@ -45,7 +48,12 @@ def reversing_path(
         0.5, 2.0, size=n
     )
     if idle_axis is not None:
-        nominal[:, idle_axis] = 0.3
+        if idle_span is None:
+            nominal[:, idle_axis] = 0.3
+        else:
+            t0, t1 = idle_span
+            ramp = np.where(t < t0, t - t0, np.where(t > t1, -(t - t1), 0.0))
+            nominal[:, idle_axis] = 0.3 + 2.0 * ramp
     A0 = rng.normal(size=(m, n))
     A1 = rng.normal(size=(m, n))
     A2 = rng.normal(size=(m, n))

@@ -5,17 +5,24 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solver.lp import solve
+from solver.lp import CompensationLP, solve
 from solver.lp.fastpath import fast_path
 from tests.solver.lp.oracles import block_l1_highs, direction_matrix, reversals
 from tests.solver.lp.paths import objective, reversing_path
 
 
-def _instances(policy: str, count: int, N: int = 300) -> list[int]:
+def _path(seed: int, policy: str, N: int = 300) -> CompensationLP:
+    # Axis seed % 5 stands still on the middle third (an idle stretch between two motions).
+    return reversing_path(
+        np.random.default_rng(seed), N, policy=policy, idle_axis=seed % 5, idle_span=(0.3, 0.6)
+    )
+
+
+def _instances(policy: str, count: int) -> list[int]:
     """Seeds whose per-point optima reverse an axis and whose global LP is feasible."""
     seeds = []
     for seed in range(200):
-        p = reversing_path(np.random.default_rng(seed), N, policy=policy)
+        p = _path(seed, policy)
         fast = fast_path(p.A, p.b, p.row_scale, p.weights)
         if reversals(p.nominal, fast.delta, policy, 1e-9) == 0:
             continue
@@ -31,8 +38,8 @@ def _instances(policy: str, count: int, N: int = 300) -> list[int]:
 
 @pytest.mark.parametrize("policy", ["monotone", "hold", "free"])
 def test_window_repair_matches_global_coupled_lp(policy: str) -> None:
-    for seed in _instances(policy, 3):
-        p = reversing_path(np.random.default_rng(seed), 300, policy=policy)
+    for seed in _instances(policy, 4):
+        p = _path(seed, policy)
         G, h = direction_matrix(p.nominal, policy)
         ref = block_l1_highs(p.A, p.b, p.weights, p.lower, p.upper, G, h)
         assert ref is not None
@@ -42,3 +49,12 @@ def test_window_repair_matches_global_coupled_lp(policy: str) -> None:
         assert np.all(sol.status == 0)
         assert sol.general.any() and sol.reversal_held.any()
         assert reversals(p.nominal, sol.delta, policy, 1e-9) == 0
+
+
+def test_idle_policies_differ_on_an_idle_stretch() -> None:
+    seed = _instances("free", 1)[0]
+    f = {pol: objective(_path(seed, pol), solve(_path(seed, pol)).delta) for pol in
+         ("free", "monotone", "hold")}  # fmt: skip
+    # Each policy constrains at least as much as the previous one.
+    assert f["free"] <= f["monotone"] * (1 + 1e-9)
+    assert f["monotone"] <= f["hold"] * (1 + 1e-9)
