@@ -7,10 +7,10 @@ not copied). Workpiece coordinates in mm, origin on the intersection of the B an
 - holes: three holes Ø8 x 12 deep normal to an inclined face (B = 30°, C = 90°), G81 cycles;
 - slot: a curved slot 3 mm deep along a great circle of a hemisphere R40 through its pole, Ø10
   ball-end mill normal to the sphere: B sweeps -20° .. +40° through B = 0 at C = 30°;
-- cone: the flank of a cone frustum (half-angle 35°, base R30, axis tilted 45°) with a Ø16
-  flat-end mill along the generators: one turn, C through 360° and B from 10° to 80°, the largest
-  B swing a frustum of this tilt gives while staying 10° clear of the pole (the slot alone is
-  meant to cross it).
+- cone: the flank of a cone frustum (half-angle 35°, base R30, axis tilted 25°) with a Ø16
+  flat-end mill along the generators, one turn. The tilt is below the half-angle, so the tool
+  axes enclose the C axis: C turns through a full 360° while B swings from 10° to 60°, the
+  largest swing that keeps 10° clear of the pole (the slot alone is meant to cross it).
 
 Every feature opens with its inline process directive; the commands come from the closed-form
 inverse kinematics of the nominal machine (solver.demo.inverse).
@@ -30,7 +30,8 @@ SAFE_DISTANCE = 25.0  # mm: approach / retract distance along the tool axis
 SLOT_B_RANGE = (-20.0, 40.0)  # deg, step SLOT_B_STEP: B = 0 is one of the points
 SLOT_B_STEP = 1.0
 SLOT_C = 30.0  # deg: the paper's C of its B sweep
-CONE_AXIS = (0.0, -float(np.sin(np.pi / 4)), float(np.cos(np.pi / 4)))
+CONE_TILT = 25.0  # deg of the cone axis from z, about -x
+CONE_AXIS = (0.0, -float(np.sin(np.radians(CONE_TILT))), float(np.cos(np.radians(CONE_TILT))))
 CONE_HALF_ANGLE = 35.0  # deg
 CONE_STEP = 2.0  # deg of the angle around the cone axis
 
