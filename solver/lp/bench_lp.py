@@ -76,16 +76,21 @@ def main() -> None:
     N = args.points
     A, b = random_points(N)
     fast_path(A[:1000], b[:1000], ROW_SCALE, WEIGHTS)  # warm-up (imports, allocator)
-    t0 = time.perf_counter()
+    solve(oscillating_path(2000), args.backend)
+    t0, c0 = time.perf_counter(), time.process_time()
     fast_path(A, b, ROW_SCALE, WEIGHTS)
-    dt = time.perf_counter() - t0
-    print(f"fast path: {N} random points (m=3, n=5) in {dt:.3f} s = {N / dt:,.0f} points/s")
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    print(
+        f"fast path: {N} random points (m=3, n=5) in {dt:.3f} s wall ({dc:.3f} s CPU)"
+        f" = {N / dt:,.0f} points/s"
+    )
     problem = oscillating_path(N)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     sol = solve(problem, args.backend)
-    dt = time.perf_counter() - t0
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
     print(
         f"full solve ({args.backend}, direction constraints, monotone): {N} points in {dt:.3f} s"
+        f" wall ({dc:.3f} s CPU)"
         f" = {N / dt:,.0f} points/s; general solver: {sol.general.mean():.4%} of the points;"
         f" status counts {np.bincount(sol.status, minlength=3).tolist()}"
     )

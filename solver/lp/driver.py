@@ -43,6 +43,8 @@ AT_BOUND_GENERAL = 1e-9
 # A direction rule to a frozen neighbour with less slack than this (relative to 1 + |step|,
 # internal units) counts as active: interior-point solutions leave ~1e-10 on binding rows.
 EDGE_TOL = 1e-8
+# Bound-limited points per block of the general solver (independent points, so any split works).
+BLOCK = 1000
 
 
 def _windows(
@@ -155,15 +157,17 @@ def solve(
     slack_up = AT_BOUND_REL * np.maximum(1.0, np.abs(p.upper))
     out = np.any((delta < p.lower - slack_lo) | (delta > p.upper + slack_up), axis=1)
     delta = np.clip(delta, p.lower, p.upper)
-    idx = np.flatnonzero(out)
-    if idx.size:
-        r = solve_points(data, idx, delta, backend, None)
+    # Independent points: solved in blocks (one sparse problem each) to keep them small.
+    for chunk in np.array_split(np.flatnonzero(out), -(-int(out.sum()) // BLOCK) or 1):
+        if not chunk.size:
+            continue
+        r = solve_points(data, chunk, delta, backend, None)
         if r.d is None:
-            raise SolverError("bound-limited points: the relaxed problem is infeasible")
-        delta[idx] = r.d
-        general[idx] = True
+            raise OptionsError("bounds exclude every correction at some point")
+        delta[chunk] = r.d
+        general[chunk] = True
         # What these points can reach within their own bounds is their target from now on.
-        data.target[idx] = np.einsum("kij,kj->ki", fast.E[idx], r.d)
+        data.target[chunk] = np.einsum("kij,kj->ki", fast.E[chunk], r.d)
 
     if p.direction_constraints and N > 1:
         repaired = np.zeros(N, dtype=bool)

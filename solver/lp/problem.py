@@ -54,8 +54,9 @@ class LPSolution:
         because A is rank-deficient at the point (kinematic singularity), 2 uncompensable because
         bounds or direction constraints prevent it.
     at_bound: (N, n) delta at its lower or upper bound, where the bound interval is not 0-width.
-    reversal_held: (N,) point lies in a repaired window in which a direction constraint is active
-        and whose per-point optimum had violated one.
+    reversal_held: (N,) point lies in a repaired window (one whose per-point optima had violated
+        a direction rule) and a direction rule of a step next to it (k-1 -> k or k -> k+1) is
+        active in the result: the point's correction is held back by the no-reversal rule.
     general: (N,) point was solved by the general (sparse, backend) solver, not the fast path.
     """
 

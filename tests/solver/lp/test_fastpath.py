@@ -136,3 +136,24 @@ def test_all_zero_matrix_gives_zero_correction() -> None:
     sol = solve(q)
     assert np.all(sol.delta == 0)
     assert np.all(sol.status == 1)
+
+
+def test_more_rows_than_axes_is_least_squares() -> None:
+    rng = np.random.default_rng(21)
+    p = random_points(rng, 30, 6, 5)
+    sol = solve(p)
+    assert np.all(sol.status == 1)  # rank 5 < 6 rows with a generic right-hand side
+    S = p.row_scale
+    for k in range(30):
+        x = np.linalg.lstsq(S[:, None] * p.A[k], S * p.b[k], rcond=None)[0]
+        np.testing.assert_allclose(sol.delta[k], x, atol=1e-12)  # unique: full column rank
+
+
+@pytest.mark.parametrize("N", [1, 2])
+def test_tiny_paths(N: int) -> None:
+    rng = np.random.default_rng(N)
+    p = random_points(rng, N, 2, 3)
+    q = type(p)(**{**p.__dict__, "direction_constraints": True, "nominal": rng.normal(size=(N, 3))})
+    sol = solve(q)
+    assert sol.delta.shape == (N, 3) and sol.status.shape == (N,)
+    assert sol.status.dtype == np.int8
