@@ -14,6 +14,7 @@ continuously). At the pole (β = 0) γ is free and the previous C is held.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from solver.machine import Machine
 from solver.transforms import Array
@@ -46,7 +47,7 @@ def _ry(b: float) -> Array:
 
 
 def inverse_kinematics(
-    machine: Machine, tool_axis: Array, tip: Array, c_start: float = 0.0
+    machine: Machine, tool_axis: ArrayLike, tip: ArrayLike, c_start: float = 0.0
 ) -> Array:
     """Axis commands (N, 5) X, Y, Z mm and B, C deg that put the tool tip at `tip` (N, 3) mm
     with the tool axis `tool_axis` (N, 3) (workpiece coordinates, from tip towards spindle).

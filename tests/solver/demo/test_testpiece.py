@@ -41,8 +41,8 @@ def test_holes_are_g81_cycles_at_the_right_depth(
     piece: PieceProgram, machine: Machine, naive: NaiveDemo
 ) -> None:
     lines = piece.program.splitlines()
-    a, b = piece.feature("holes").lines
-    assert lines[a - 1].startswith("G98 G81 ")
+    first, last = piece.feature("holes").lines
+    assert last == first + 2 and lines[first - 1].startswith("G98 G81 ")
     q, kind = _points(piece, machine, "holes")
     assert len(q) == 3 and np.all(kind == KIND_HOLE)
     axes, tips = _tool(naive, q)
