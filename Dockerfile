@@ -85,6 +85,8 @@ COPY --from=builder /opt/venv /opt/venv
 ENV PATH=/opt/venv/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
+    MPLBACKEND=Agg \
+    MPLCONFIGDIR=/tmp/matplotlib \
     VECOMP_HOST=0.0.0.0 \
     VECOMP_PORT=8000 \
     VECOMP_WORKERS=2
@@ -93,10 +95,12 @@ WORKDIR /tmp
 USER 10001:10001
 EXPOSE 8000
 
+# GET /health with the standard library (no curl in the image), on VECOMP_HOST:VECOMP_PORT
+# (loopback when listening on all addresses).
 HEALTHCHECK --interval=30s --timeout=5s --start-period=20s --retries=3 \
-    CMD ["python3", "-c", "import os, urllib.request; urllib.request.urlopen('http://127.0.0.1:%s/health' % os.environ.get('VECOMP_PORT', '8000'), timeout=4).read()"]
+    CMD ["python3", "-c", "import os, urllib.request as u; h = os.environ.get('VECOMP_HOST', ''); h = '127.0.0.1' if h in ('', '0.0.0.0', '::') else h; h = '[%s]' % h if ':' in h else h; u.urlopen('http://%s:%s/health' % (h, os.environ.get('VECOMP_PORT', '8000')), timeout=4).read()"]
 
 # Shell form via `sh -c` so VECOMP_HOST/VECOMP_PORT/VECOMP_WORKERS (e.g. `-e VECOMP_WORKERS=4`)
 # are read at start; `exec` makes vecomp/uvicorn PID 1 so it receives SIGTERM.
 # Other VECOMP_* settings are read by the service itself.
-CMD ["sh", "-c", "exec vecomp serve --host \"${VECOMP_HOST:-0.0.0.0}\" --port \"${VECOMP_PORT:-8000}\" --workers \"${VECOMP_WORKERS:-1}\""]
+CMD ["sh", "-c", "exec vecomp serve --host \"${VECOMP_HOST:-0.0.0.0}\" --port \"${VECOMP_PORT:-8000}\" --workers \"${VECOMP_WORKERS:-2}\""]

@@ -23,6 +23,7 @@
 #   SMOKE_PORT       host port                   (default: a free port)
 #   SMOKE_REBUILD_BASE=1  re-create the base image even if it exists
 #   SMOKE_RMI=1      remove the built image at the end
+#   SMOKE_BUILD_ONLY=1  make the base and build the image, then stop (e.g. `make image`)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -167,6 +168,11 @@ buildah bud --isolation chroot --format docker --layers \
   { tail -60 "$WORK/build.log" >&2; die "image build failed"; }
 BUILD_S=$((SECONDS - t))
 log "image built in $BUILD_S s"
+if [ "${SMOKE_BUILD_ONLY:-0}" = 1 ]; then
+  log "image $IMAGE: $(($(podman image inspect --format '{{.Size}}' "$IMAGE") / 1000000)) MB (SMOKE_BUILD_ONLY=1: not run)"
+  STATUS=ok
+  exit 0
+fi
 
 # --------------------------------------------------------------------------- 4. run
 if [ -n "${SMOKE_PORT:-}" ]; then
