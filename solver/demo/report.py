@@ -45,6 +45,7 @@ class ReportParts:
     sweep: Sweep | None = None
     sections: list[tuple[str, str]] = field(default_factory=list)
     intro: str = ""
+    figures: dict[str, str] = field(default_factory=dict)  # filled by render: name -> <svg>
 
 
 def _e(x: object) -> str:
@@ -134,7 +135,7 @@ def _overlay(an: Analysis, group: Group) -> tuple[str, np.ndarray] | None:
     return None
 
 
-def group_figures(an: Analysis, group: Group) -> str:
+def group_figures(an: Analysis, group: Group, store: dict[str, str] | None = None) -> str:
     """Ratios and per-point 1-norms of one group (paper Figs. 10-13 for the cone and the slot)."""
     m = group.mask
     x = np.arange(1, int(m.sum()) + 1)
@@ -144,12 +145,16 @@ def group_figures(an: Analysis, group: Group) -> str:
     ratio_series, lin_series, rot_series = [], [], []
     for k, run in an.runs.items():
         color = COLORS.get(k)
+        # the five-component baseline often coincides with the optimized: dotted, drawn on top
+        style = ":" if k == "regular5" else "-"
         o = run.outcome
-        ratio_series.append(Series(f"R_linear {k}", o.ratio_linear[m], "-", color))
-        ratio_series.append(Series(f"R_angular {k}", o.ratio_angular[m], "--", color))
+        ratio_series.append(Series(f"R_linear {k}", o.ratio_linear[m], style, color))
+        ratio_series.append(Series(f"R_angular {k}", o.ratio_angular[m], "-." if k ==
+                                   "regular5" else "--", color))  # fmt: skip
         delta = o.correction[m] * an.machine.to_internal()
-        lin_series.append(Series(k, np.abs(delta[:, ~rotary]).sum(axis=1) * 1e3, "-", color))
-        rot_series.append(Series(k, np.abs(delta[:, rotary]).sum(axis=1) * 1e6, "-", color))
+        lin_series.append(Series(k, np.abs(delta[:, ~rotary]).sum(axis=1) * 1e3, style, color))
+        rot_series.append(Series(k, np.abs(delta[:, rotary]).sum(axis=1) * 1e6, style, color))
+    names = [f"{group.name}_ratios", f"{group.name}_l1_linear", f"{group.name}_l1_rotary"]
     parts = [
         line_plot(f"Compensability ratios: {group.label}", x, "point", "ratio", ratio_series,
                   log=True, hline=(threshold, f"threshold {threshold:g}"), overlay=overlay),
@@ -158,10 +163,12 @@ def group_figures(an: Analysis, group: Group) -> str:
         line_plot(f"1-norm of the rotary correction: {group.label}", x, "point",
                   "sum of |Δrotary| (µrad)", rot_series, overlay=overlay),
     ]  # fmt: skip
+    if store is not None:
+        store.update(zip(names, parts, strict=True))
     return "".join(f"<figure>{p}</figure>" for p in parts)
 
 
-def sweep_section(sweep: Sweep) -> str:
+def sweep_section(sweep: Sweep, store: dict[str, str] | None = None) -> str:
     """Both ratios against the swept axis (paper Figs. 3, 4)."""
     fixed = ", ".join(f"{a} = {v:g}" for a, v in sweep.fixed.items())
     out = []
@@ -170,9 +177,16 @@ def sweep_section(sweep: Sweep) -> str:
         series = [Series(lab, data[i]) for i, lab in enumerate(sweep.labels)]
         out.append(line_plot(f"R_{name.split()[0]} against {sweep.axis} at {fixed}", sweep.values,
                              f"{sweep.axis} (deg)", f"R_{name}", series, log=True))  # fmt: skip
-    note = ""
+    if store is not None:
+        store.update(zip(["sweep_ratio_linear", "sweep_ratio_angular"], out, strict=True))
+    note = (
+        "<p class=note>Each B is an independent position. Where a point is flagged "
+        "uncompensable (at the pole, or where a bound stops the correction) the strategy does "
+        "not attempt the unreachable component, so the ratio drops there instead of diverging."
+        "</p>"
+    )
     if sweep.widened:
-        note = (
+        note += (
             f"<p class=note>The travel of {', '.join(sweep.widened)} was widened for this sweep "
             "to contain the paper's point (the ratios do not depend on the travel; it only "
             "bounds the corrections).</p>"
@@ -212,7 +226,7 @@ def render(an: Analysis, parts: ReportParts | None = None) -> str:
         html_parts.append(f"<p class=note>Plots of the first {MAX_PLOTTED_GROUPS} of "
                           f"{len(plotted)} groups.</p>")  # fmt: skip
     for g in plotted[:MAX_PLOTTED_GROUPS]:
-        html_parts.append(f"<h3>{_e(g.label)}</h3>{group_figures(an, g)}")
+        html_parts.append(f"<h3>{_e(g.label)}</h3>{group_figures(an, g, parts.figures)}")
     html_parts.append(
         "<h2>Relevant error at the points nearest the kinematic pole</h2><p class=note>Points "
         "with the smallest ability of the rotary axes to tilt the tool axis (for wCBXbZYt: "
@@ -222,7 +236,7 @@ def render(an: Analysis, parts: ReportParts | None = None) -> str:
         html_parts.append(f"<h3>{_e(g.label)}</h3>{pole_table(an, g)}")
     if parts.sweep is not None:
         html_parts.append("<h2>Ratios against B at one position</h2>")
-        html_parts.append(sweep_section(parts.sweep))
+        html_parts.append(sweep_section(parts.sweep, parts.figures))
     html_parts.append("</body></html>\n")
     return "".join(html_parts)
 

@@ -1,7 +1,8 @@
 """`vecomp demo`: the seed paper's test piece compensated both ways, with files and figures.
 
 Writes into the output directory: machine.json, test_piece.nc, test_piece.regular.nc,
-test_piece.optimized.nc, report.json (the figures, mm and rad) and report.html.
+test_piece.optimized.nc, report.json (the figures, mm and rad), report.html, and the report's
+plots as standalone SVG files in figures/.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from solver.demo.sweep import PAPER_POINT, SweepCase, ratio_sweep
 from solver.demo.testpiece import PieceProgram, make_test_piece
 
 DEMO_MACHINE = "demo-wCBXbZYt"
+XML_PROLOGUE = '<?xml version="1.0" encoding="utf-8" standalone="no"?>\n'
 # Idle axes may creep either way: with the default "monotone" the C axis, idle along the slot,
 # could only creep one way, but the C correction that cancels EAV is ~ EAV / sin B and changes
 # sign at B = 0, so the whole slot would be held uncompensable (report.json shows those figures
@@ -230,6 +232,11 @@ def run_demo(out_dir: Path, stream: IO[str] | None = None) -> dict[str, Any]:
     fig["runtime_s"] = time.perf_counter() - start
     (out_dir / "report.json").write_text(json.dumps(fig, indent=2) + "\n")
     (out_dir / "report.html").write_text(report)
+    # the report's plots as files too, for documents that cannot inline the HTML (the README)
+    figures = out_dir / "figures"
+    figures.mkdir(exist_ok=True)
+    for name, svg in parts.figures.items():
+        (figures / f"{name}.svg").write_text(XML_PROLOGUE + svg)
     _print_summary(fig, out_dir, stream)
     return fig
 
@@ -247,7 +254,8 @@ def _print_summary(fig: dict[str, Any], out_dir: Path, stream: IO[str]) -> None:
         p(f"  {name:6s} {opt['points']:4d} points  l1 linear {reg['l1_linear_mm']:.4f} -> "
           f"{opt['l1_linear_mm']:.4f} mm ({_fmt(red['linear_mm'])}), rotary "
           f"{reg['l1_rotary_rad'] * 1e3:.4f} -> {opt['l1_rotary_rad'] * 1e3:.4f} mrad "
-          f"({_fmt(red['rotary_rad'])}); flagged uncompensable {opt['flags']['uncompensable']}, "
+          f"({_fmt(red['rotary_rad'])}), weighted {_fmt(red['weighted_mm'])}; flagged "
+          f"uncompensable {opt['flags']['uncompensable']}, "
           f"ratio_high {opt['flags']['ratio_high']}")  # fmt: skip
         r5 = f["reduction_percent"].get("vs_regular5")
         if r5:

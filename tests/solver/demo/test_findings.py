@@ -71,6 +71,9 @@ def test_files_and_returned_figures(demo_run: tuple[Path, dict[str, Any]]) -> No
     assert html.count("<svg") == 2 * 3 + 2  # cone and slot: ratios and both l1; the B sweep
     assert "src=" not in html and "<link" not in html and "<script" not in html
     assert fig["runtime_s"] < 20.0
+    svgs = sorted(p.name for p in (out / "figures").iterdir())
+    assert len(svgs) == 8 and "sweep_ratio_angular.svg" in svgs and "slot_ratios.svg" in svgs
+    assert (out / "figures" / "cone_l1_linear.svg").read_text().startswith("<?xml")
 
 
 def test_l1_totals_optimized_below_regular(
