@@ -62,8 +62,9 @@ def _pct(v: float | None) -> str:
     if v is None:
         return "–"
     # shown as the relative change: a reduction of 57 % reads "-57.0 %"
-    cls = "good" if v > 0 else "bad"
-    return f'<span class="{cls}">{-v:+.1f} %</span>'
+    change = round(-v, 1) + 0.0  # + 0.0: no "-0.0" from rounding noise
+    cls = "good" if change < 0 else "bad" if change > 0 else ""
+    return f'<span class="{cls}">{change:+.1f} %</span>'
 
 
 def _flags(flags: dict[str, int]) -> str:
@@ -75,7 +76,8 @@ def totals_table(an: Analysis) -> str:
     head = (
         "<tr><th class=l>group</th><th class=l>strategy</th><th>points</th>"
         "<th>l1 linear (mm)</th><th>l1 rotary (mrad)</th><th>weighted l1 (mm)</th>"
-        "<th>vs regular</th><th class=l>flags</th><th>relevant residual left (µm / µrad)</th>"
+        "<th>weighted l1 vs regular</th><th class=l>flags</th>"
+        "<th>relevant residual left (µm / µrad)</th>"
         "<th>reversals</th></tr>"
     )
     rows = []

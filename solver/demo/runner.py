@@ -163,14 +163,15 @@ def _findings_html(fig: dict[str, Any]) -> str:
             rows.append(
                 f"<tr><td class=l>{name}</td><td class=l>optimized {base.replace('_', ' ')}</td>"
                 + "".join(
-                    f"<td>{'–' if red[q] is None else f'{red[q]:.1f} %'}</td>"
+                    f"<td>{'–' if red[q] is None else f'{round(red[q], 1) + 0.0:.1f} %'}</td>"
                     for q in ("linear_mm", "rotary_rad", "weighted_mm")
                 )
                 + "<td>up to 75 %</td></tr>"
             )
     b0 = fig["slot_at_b0"]
     return (
-        "<table><tr><th class=l>feature</th><th class=l>l1 reduction</th><th>linear</th>"
+        "<table><tr><th class=l>feature</th><th class=l>l1 reduction (1 - optimized / "
+        "baseline)</th><th>linear</th>"
         "<th>rotary</th><th>weighted</th><th>paper</th></tr>" + "".join(rows) + "</table>"
         f"<p>Slot at B = 0 (line {b0['line']}): flags {', '.join(b0['flags']) or 'none'}; EAV "
         f"left {b0['residual_EAV_mrad']:.4f} mrad (paper: about 0.013 mrad on its machine); "
@@ -270,4 +271,4 @@ def _print_summary(fig: dict[str, Any], out_dir: Path, stream: IO[str]) -> None:
 
 
 def _fmt(v: float | None) -> str:
-    return "n/a" if v is None else f"{-v:+.1f} %"
+    return "n/a" if v is None else f"{round(-v, 1) + 0.0:+.1f} %"
