@@ -2,15 +2,16 @@
 
 Figures are built on `matplotlib.figure.Figure` objects with an explicit Agg canvas, not pyplot
 and not `matplotlib.use("Agg")`: no global backend switch (a caller's interactive session keeps
-its backend) and no global figure state, so the service may render reports from several
-threads. Text stays text in the SVG (fonttype none) and ids are salted deterministically, so a
-report is byte-for-byte reproducible.
+its backend) and no pyplot figure registry. The rc settings used (text stays text in the SVG,
+ids salted deterministically, so a report is byte-for-byte reproducible) are global in
+matplotlib, so rendering is serialized by a lock: the service may call it from several threads.
 """
 
 from __future__ import annotations
 
 import io
 import re
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -24,6 +25,7 @@ from solver.transforms import Array
 
 _RC: Any = {"svg.fonttype": "none", "svg.hashsalt": "vecomp-report", "font.size": 9.0}
 _XML_PROLOGUE = re.compile(r"^.*?(?=<svg)", re.S)
+_LOCK = threading.RLock()  # rcParams are process-global; rc_context is not thread-safe
 COLORS = {"regular": "#c0392b", "optimized": "#1f6fb2", "regular5": "#7f8c8d"}
 
 
@@ -42,7 +44,7 @@ def to_svg(fig: Figure) -> str:
     """The figure as an inline <svg> element (no XML prologue or doctype)."""
     FigureCanvasAgg(fig)
     buf = io.StringIO()
-    with matplotlib.rc_context(_RC):
+    with _LOCK, matplotlib.rc_context(_RC):
         fig.savefig(buf, format="svg", metadata={"Date": None})
     return _XML_PROLOGUE.sub("", buf.getvalue(), count=1)
 
@@ -60,7 +62,7 @@ def line_plot(
 ) -> str:
     """A line plot as SVG. `hline` (value, label): a dashed threshold; `overlay` (label, values):
     a grey curve on a second y axis (e.g. the B angle along the path, deg)."""
-    with matplotlib.rc_context(_RC):
+    with _LOCK, matplotlib.rc_context(_RC):
         fig = Figure(figsize=(width, 3.2))
         # fixed margins: "tight" layouts draw the figure twice, which doubles the render time
         fig.subplots_adjust(left=0.09, right=0.70 if overlay is None else 0.63, top=0.9,

@@ -112,3 +112,16 @@ def test_plot_with_overlay(log: bool) -> None:
     svg = line_plot("p", x, "x", "y", [Series("a", x)], log=log, hline=(2.0, "thr"),
                     overlay=("B (deg)", x * 2))  # fmt: skip
     assert "B (deg)" in svg and "thr" in svg
+
+
+def test_plots_from_several_threads() -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    x = np.arange(20.0)
+
+    def draw(i: int) -> str:
+        return line_plot(f"p{i}", x, "x", "y", [Series("a", x + i)], log=True)
+
+    with ThreadPoolExecutor(4) as pool:
+        svgs = list(pool.map(draw, range(8)))
+    assert all(s == draw(i) for i, s in enumerate(svgs))  # same bytes as drawn alone
