@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from solver.gcode.runs import RunInfo
 
 # Block kinds besides motions (Block.event).
 EVENT_MOTION = 0  #: the line produced `count` points
@@ -70,3 +74,4 @@ class Block:
     axes_set: tuple[int, ...] = ()
     inverse_time: bool = False
     feed: float = 0.0
+    run: RunInfo | None = None  #: a run of `count` simple lines from `index` (solver.gcode.runs)

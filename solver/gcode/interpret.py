@@ -54,6 +54,7 @@ from solver.gcode.program import (
     ProgramData,
     ReadOptions,
 )
+from solver.gcode.runs import MIN_RUN, parse_run, run_positions, simple_lines
 from solver.gcode.tokens import (
     ASSIGN_RE,
     PLAIN_LINE_RE,
@@ -148,6 +149,11 @@ class Interpreter:
         self.cycle_z: float | None = None
         self.cycle_il: float | None = None  # initial level of the drill axis (see _cycle)
         self.cycle_motion: int | None = None
+        self.chunks_pos: list[np.ndarray] = []
+        self.chunks_line: list[np.ndarray] = []
+        self.chunks_kind: list[np.ndarray] = []
+        self.chunks_fm: list[np.ndarray] = []
+        self.chunk_rows = 0
         self.flat: list[float] = []
         self.lines: list[int] = []
         self.kinds: list[int] = []
@@ -170,39 +176,56 @@ class Interpreter:
         plain = PLAIN_LINE_RE.fullmatch
         findall = WORD_RE.findall
         self.contents = contents
-        for idx, content in enumerate(contents):
+        total = len(contents)
+        simple_mask = simple_lines(text, contents, endings)
+        is_simple = simple_mask.tolist()
+        breaks = np.append(np.flatnonzero(~simple_mask), total)
+        idx = 0
+        while idx < total:
+            content = contents[idx]
             if self.ended:
-                continue
+                break
             self.cur = idx
             ln = idx + 1
             if self.tainted_by is not None:
                 self.passthrough.append(
                     PassedLine(ln, f"after the pass-through of line {self.tainted_by}: "
                                    "axis positions unknown"))
+                idx += 1
                 continue
             if self.tcp_region is not None or self.sub_region is not None:
                 self._in_region(content, ln)
+                idx += 1
                 continue
+            if is_simple[idx] and self.motion in (0, 10) and self.opt.max_segment is None:
+                end = int(breaks[np.searchsorted(breaks, idx)])
+                if end - idx >= MIN_RUN and self._run_lines(idx, end):
+                    idx = end
+                    continue
+                # Too short or unusual: the lines go one by one below.
             if plain(content) is not None and "/" not in content:
                 words = findall(content)
-                if not words:
-                    continue
-                # Fast path: upper-case letters and plain numbers only need no spans.
-                try:
-                    self._block(idx, ln, [(a.upper(), b) for a, b in words], None)
-                except _RefusalError as r:
-                    self._refused(r, ln)
+                if words:
+                    # Upper-case letters and plain numbers need no spans.
+                    try:
+                        self._block(idx, ln, [(a.upper(), b) for a, b in words], None)
+                    except _RefusalError as r:
+                        self._refused(r, ln)
+                idx += 1
                 continue
             try:
                 self._slow_line(idx, ln, content)
             except _RefusalError as r:
                 self._refused(r, ln)
+            idx += 1
+        self._flush()
+        n = self.n
         data = ProgramData(
             axes=self.axes,
-            positions=np.array(self.flat, dtype=np.float64).reshape(-1, self.n),
-            line=np.array(self.lines, dtype=np.int64),
-            kind=np.array(self.kinds, dtype=np.int8),
-            feed_mode=np.array(self.feed_modes, dtype=np.int8),
+            positions=np.concatenate([np.zeros((0, n)), *self.chunks_pos]),
+            line=np.concatenate([np.zeros(0, np.int64), *self.chunks_line]),
+            kind=np.concatenate([np.zeros(0, np.int8), *self.chunks_kind]),
+            feed_mode=np.concatenate([np.zeros(0, np.int8), *self.chunks_fm]),
             start=np.zeros(self.n),
             directives=self.directives,
             passthrough=self.passthrough,
@@ -212,6 +235,54 @@ class Interpreter:
             endings=endings,
         )
         return data
+
+    # ------------------------------------------------------------- row store
+    def _nrows(self) -> int:
+        return self.chunk_rows + len(self.lines)
+
+    def _flush(self) -> None:
+        """Move the rows collected in lists into the array chunks."""
+        if not self.lines:
+            return
+        self.chunks_pos.append(np.array(self.flat, dtype=np.float64).reshape(-1, self.n))
+        self.chunks_line.append(np.array(self.lines, dtype=np.int64))
+        self.chunks_kind.append(np.array(self.kinds, dtype=np.int8))
+        self.chunks_fm.append(np.array(self.feed_modes, dtype=np.int8))
+        self.chunk_rows += len(self.lines)
+        self.flat, self.lines, self.kinds, self.feed_modes = [], [], [], []
+
+    def _run_lines(self, i0: int, i1: int) -> bool:
+        """Interpret simple lines i0..i1 (0-based, end excluded) at once; False to fall back
+        to the line path (which then reports whatever made the run unusual)."""
+        assert self.motion is not None
+        parsed = parse_run(self.contents[i0:i1], self.axes, self.motion, self.feed)
+        if parsed is None:
+            return False
+        words, motion, feed, has_feed = parsed
+        feeds = motion == 10
+        if self.feed_mode == FEED_INVERSE_TIME:
+            if (feeds & ~has_feed).any():
+                return False
+        elif (feeds & (feed == 0.0)).any():
+            return False
+        scale = np.array([1.0 if r else self.scale for r in self.rotary])
+        pos = run_positions(words, np.array(self.pos), scale, np.array(self.offset),
+                            self.incremental)
+        self._flush()
+        k = i1 - i0
+        first = self.chunk_rows
+        self.chunks_pos.append(pos)
+        self.chunks_line.append(np.arange(i0 + 1, i1 + 1, dtype=np.int64))
+        self.chunks_kind.append(np.where(motion == 0, KIND_RAPID, KIND_FEED).astype(np.int8))
+        self.chunks_fm.append(np.full(k, self.feed_mode, dtype=np.int8))
+        self.chunk_rows += k
+        self.blocks.append(Block(i0, first, k, EVENT_MOTION, self.incremental, self.scale, False,
+                                 self.offset_t, run=words))
+        self.pos = pos[-1].tolist()
+        self.motion = int(motion[-1])
+        self.feed = float(feed[-1])
+        self.seen_code = True
+        return True
 
     def _refused(self, r: _RefusalError, ln: int) -> None:
         if not self.opt.passthrough_unsupported:
@@ -395,7 +466,7 @@ class Interpreter:
                 self.plane = code
             elif code == 200:
                 self.scale = MM_PER_INCH
-                if not self.units_seen and not self.flat:
+                if not self.units_seen and self._nrows() == 0:
                     self.start_units = "inch"
                 self.units_seen = True
             elif code == 210:
@@ -456,7 +527,7 @@ class Interpreter:
         if code in (921, 922):
             self.offset = [0.0] * self.n
             self._new_offset()
-            self.blocks.append(Block(idx, len(self.lines), 0, EVENT_G92_RESET, False,
+            self.blocks.append(Block(idx, self._nrows(), 0, EVENT_G92_RESET, False,
                                      self.scale, False, self.offset_t))
             return
         if not axis_words:
@@ -469,7 +540,7 @@ class Interpreter:
                 self.offset[i] = v * s
         self._new_offset()
         if code == 920:
-            self.blocks.append(Block(idx, len(self.lines), 0, EVENT_G92, False, self.scale,
+            self.blocks.append(Block(idx, self._nrows(), 0, EVENT_G92, False, self.scale,
                                      False, self.offset_t, axes_set=tuple(axis_words)))
 
     def _new_offset(self) -> None:
@@ -506,7 +577,7 @@ class Interpreter:
         if mo == 10:
             self._need_feed(ln, has_f, "G1")
         t = self._target(axis_words, g53)
-        first = len(self.lines)
+        first = self._nrows()
         pieces = 1
         if mo == 10 and self.opt.max_segment is not None:
             pieces = self._pieces(self.pos, t)
@@ -574,7 +645,7 @@ class Interpreter:
         angle = arcs.sweep(start, end, center, cw, turns)
         p0 = np.array(self.pos)
         p1 = np.array(t)
-        first = len(self.lines)
+        first = self._nrows()
         inv = self.feed_mode == FEED_INVERSE_TIME
         info = ArcInfo((i, j), center, cw, turns, r_form, r_sign, self.arc_absolute,
                        self.feed if inv else None)
@@ -649,7 +720,7 @@ class Interpreter:
         if bottom > r_level + 1e-12:
             raise GcodeError("R value less than the bottom value in canned cycle", line=ln)
         retract = r_level if self.retract_to_r else max(initial, r_level)
-        first = len(self.lines)
+        first = self._nrows()
         hole_words = {k: v for k, v in axis_words.items() if k != d}
         pos = list(self.pos)
         rows: list[float] = []

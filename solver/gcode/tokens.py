@@ -136,19 +136,10 @@ def split_lines(text: str) -> tuple[list[str], list[str]]:
     the last newline is not a line (so a file ending in a newline has no extra empty line).
     """
     parts = text.split("\n")
-    contents: list[str] = []
-    endings: list[str] = []
-    last = len(parts) - 1
-    for i, p in enumerate(parts):
-        if i == last:
-            if p:
-                contents.append(p)
-                endings.append("")
-            break
-        if p.endswith("\r"):
-            contents.append(p[:-1])
-            endings.append("\r\n")
-        else:
-            contents.append(p)
-            endings.append("\n")
+    last = parts.pop()
+    contents = [p[:-1] if p.endswith("\r") else p for p in parts]
+    endings = ["\r\n" if p.endswith("\r") else "\n" for p in parts]
+    if last:
+        contents.append(last)
+        endings.append("")
     return contents, endings

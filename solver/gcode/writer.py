@@ -40,6 +40,7 @@ from solver.gcode.numbers import (
     round_to,
 )
 from solver.gcode.program import ArcDeviation, ProgramData, WriteResult
+from solver.gcode.runs import write_run
 from solver.gcode.tokens import Word, tokenize_line
 
 ROTARY = frozenset("ABC")
@@ -144,7 +145,10 @@ class Writer:
             rows = c[b.first:b.first + b.count]
             if b.cycle is None and self._unchanged(b, rows):
                 continue  # nothing to change: the line is copied byte for byte
-            if b.cycle is not None:
+            if b.run is not None:
+                if not write_run(self, b, rows):
+                    self._run_by_lines(b, rows)
+            elif b.cycle is not None:
                 self._cycle(b, rows)
             elif b.replace:
                 self._replace(b, rows)
@@ -158,6 +162,14 @@ class Writer:
             parts.append(endings[k])
         self.result.text = "".join(parts)
         return self.result
+
+    def _run_by_lines(self, b: Block, rows: np.ndarray) -> None:
+        """A run the vectorized writer declined: each of its lines as its own block."""
+        for r in range(b.count):
+            one = Block(b.index + r, b.first + r, 1, b.event, b.incremental, b.scale, False,
+                        b.offset)
+            if not self._unchanged(one, rows[r:r + 1]):
+                self._in_place(one, rows[r])
 
     def _unchanged(self, b: Block, rows: np.ndarray) -> bool:
         """True when no word of the block can change: every correction equals what is already

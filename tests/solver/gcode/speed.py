@@ -2,13 +2,15 @@
 
     .venv/bin/python -m tests.solver.gcode.speed [lines]
 
-Prints seconds for read_program and for write with zero and with non-zero corrections.
+Prints CPU seconds (process time: the figure that does not depend on other load on the machine)
+and wall seconds for read_program and for write with zero and with non-zero corrections.
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from itertools import pairwise
 
 import numpy as np
 
@@ -28,21 +30,23 @@ def generate(lines: int) -> str:
 
 def main(lines: int = 1_000_000) -> None:
     text = generate(lines)
-    t0 = time.perf_counter()
+    clocks = [(time.process_time(), time.perf_counter())]
     prog = read_program(text, AXES)
-    t1 = time.perf_counter()
+    clocks.append((time.process_time(), time.perf_counter()))
     same = prog.write(np.zeros_like(prog.positions), None)
-    t2 = time.perf_counter()
+    clocks.append((time.process_time(), time.perf_counter()))
     corr = np.random.default_rng(1).uniform(-0.02, 0.02, size=prog.positions.shape)
     changed = prog.write(corr, None)
-    t3 = time.perf_counter()
+    clocks.append((time.process_time(), time.perf_counter()))
     assert same.text == text
-    print(f"{len(text.splitlines())} lines, {len(prog.positions)} points")
-    print(f"read (tokenize + interpret): {t1 - t0:.2f} s")
-    print(f"write, zero corrections:     {t2 - t1:.2f} s")
-    print(f"write, all points corrected: {t3 - t2:.2f} s ({changed.changed_lines} lines)")
-    print(f"total read + corrected write: {t1 - t0 + t3 - t2:.2f} s")
-
+    cpu = [b[0] - a[0] for a, b in pairwise(clocks)]
+    wall = [b[1] - a[1] for a, b in pairwise(clocks)]
+    print(f"{len(text.splitlines())} lines, {len(prog.positions)} points (CPU s / wall s)")
+    print(f"read (tokenize + interpret): {cpu[0]:.2f} / {wall[0]:.2f}")
+    print(f"write, zero corrections:     {cpu[1]:.2f} / {wall[1]:.2f}")
+    print(f"write, all points corrected: {cpu[2]:.2f} / {wall[2]:.2f} "
+          f"({changed.changed_lines} lines changed)")
+    print(f"read + corrected write:      {cpu[0] + cpu[2]:.2f} / {wall[0] + wall[2]:.2f}")
 
 if __name__ == "__main__":
     main(int(sys.argv[1]) if len(sys.argv) > 1 else 1_000_000)
