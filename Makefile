@@ -4,9 +4,10 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 HOST ?= 127.0.0.1
+IMAGE ?= localhost/vecomp:dev
 PORT ?= 8000
 
-.PHONY: install run test lint typecheck bench demo openapi clean
+.PHONY: install run test lint typecheck bench demo openapi image container-smoke clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -38,6 +39,12 @@ demo: $(STAMP)
 
 openapi: $(STAMP)
 	$(PY) -m service.export_openapi openapi/openapi.json
+
+image:
+	SMOKE_BUILD_ONLY=1 VECOMP_IMAGE=$(IMAGE) .ci/container-smoke.sh
+
+container-smoke:
+	.ci/container-smoke.sh
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache demo-output
