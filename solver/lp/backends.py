@@ -49,8 +49,8 @@ TOL = 1e-10
 # Clarabel needs 1e-12 to reach 1e-9 relative objective agreement on degenerate windows
 # (measured 2e-8 at 1e-10, 2e-10 at 1e-12).
 CLARABEL_TOL = 1e-12
-OSQP_MAX_ITER = 100_000
-PROX_OUTER = 100
+OSQP_MAX_ITER = 20_000
+PROX_OUTER = 200
 
 
 @dataclass(frozen=True)
@@ -222,10 +222,23 @@ def _osqp(qp: SparseQP) -> np.ndarray | None:
     """OSQP through qpsolvers; LP stages by proximal-point iterations (see _osqp_lp)."""
     if qp.is_lp:
         return _osqp_lp(qp)
-    return _osqp_qp(qp, qp.P, qp.c)
+    z, status = _osqp_qp(qp, qp.P, qp.c)
+    if status == "infeasible":
+        return None
+    if z is None or not _osqp_ok(qp, z, status):
+        raise SolverError(f"OSQP ended with status {status!r}")
+    return z
 
 
-def _osqp_qp(qp: SparseQP, P: sp.csc_matrix, c: np.ndarray) -> np.ndarray | None:
+def _osqp_ok(qp: SparseQP, z: np.ndarray, status: str) -> bool:
+    # "solved inaccurate" (iteration budget spent) is accepted only if feasible to 1e-9.
+    return status == "solved" or (status == "solved inaccurate" and _violation(qp, z) <= 1e-9)
+
+
+def _osqp_qp(
+    qp: SparseQP, P: sp.csc_matrix, c: np.ndarray, x0: np.ndarray | None = None
+) -> tuple[np.ndarray | None, str]:
+    """One OSQP solve of qp with objective (P, c); returns (z or None, status string)."""
     import qpsolvers
 
     problem = qpsolvers.Problem(
@@ -243,6 +256,7 @@ def _osqp_qp(qp: SparseQP, P: sp.csc_matrix, c: np.ndarray) -> np.ndarray | None
         sol = qpsolvers.solve_problem(
             problem,
             solver="osqp",
+            initvals=x0,
             eps_abs=TOL,
             eps_rel=TOL,
             eps_prim_inf=1e-9,
@@ -253,15 +267,9 @@ def _osqp_qp(qp: SparseQP, P: sp.csc_matrix, c: np.ndarray) -> np.ndarray | None
         )
     info = sol.extras.get("info")
     status = str(getattr(info, "status", ""))
-    # "solved inaccurate" (iteration budget spent) is accepted only if feasible to 1e-9.
-    if sol.x is not None and (
-        status == "solved"
-        or (status == "solved inaccurate" and _violation(qp, np.asarray(sol.x)) <= 1e-9)
-    ):
-        return np.asarray(sol.x)
     if "primal infeasible" in status:
-        return None
-    raise SolverError(f"OSQP ended with status {status!r}")
+        return None, "infeasible"
+    return (None if sol.x is None else np.asarray(sol.x)), status
 
 
 def _osqp_lp(qp: SparseQP) -> np.ndarray | None:
@@ -269,8 +277,10 @@ def _osqp_lp(qp: SparseQP) -> np.ndarray | None:
 
     ADMM on a plain LP stalls (measured: iteration limit at eps 1e-6 on 30-point windows, 1e-3
     off). Each proximal step  min c^T z + rho/2 ||d - d_j||^2  is strongly convex in d, which
-    OSQP solves to 1e-10; the iterates reach an LP optimum (the method terminates finitely on
-    LPs), measured within ~1e-10 relative of the simplex optimum. rho ~ mean weight per mm.
+    OSQP solves to ~1e-10, warm-started from the previous step. The iterates reach an LP optimum
+    (the method terminates finitely on LPs and tolerates inexact inner steps, so an inner
+    iteration limit is not fatal); the final step must be a clean OSQP solve. Measured within
+    ~2e-10 relative of the simplex optimum. rho ~ mean weight (per mm^2 of correction).
     """
     nd = qp.nd
     rho = float(np.mean(qp.c[qp.c > 0])) if np.any(qp.c > 0) else 1.0
@@ -278,16 +288,23 @@ def _osqp_lp(qp: SparseQP) -> np.ndarray | None:
     diag[:nd] = rho
     P = sp.diags(diag, format="csc")
     z = np.zeros(qp.c.size)
+    status = ""
     for _ in range(PROX_OUTER):
         c = qp.c.copy()
         c[:nd] -= rho * z[:nd]
-        znew = _osqp_qp(qp, P, c)
-        if znew is None:
+        znew, status = _osqp_qp(qp, P, c, z)
+        if status == "infeasible":
             return None
+        if znew is None:
+            raise SolverError(f"OSQP ended with status {status!r}")
         step = float(np.max(np.abs(znew[:nd] - z[:nd]), initial=0.0))
         z = znew
-        if step <= 1e-11 * (1.0 + float(np.max(np.abs(z[:nd]), initial=0.0))):
-            break
+        if _osqp_ok(qp, z, status) and step <= 1e-11 * (
+            1.0 + float(np.max(np.abs(z[:nd]), initial=0.0))
+        ):
+            return z
+    if not _osqp_ok(qp, z, status):
+        raise SolverError(f"OSQP proximal iterations ended with status {status!r}")
     return z
 
 
