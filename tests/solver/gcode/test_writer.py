@@ -219,3 +219,24 @@ def test_absent_axis_returns_when_the_correction_goes_back_to_zero() -> None:
     out = p.write(corr, None).text
     assert out == "G1 X1.0100 Y1 F100\nY2\nY3 X1.0000\n"
     _assert_moved_by(p, corr, out, XYZ)
+
+
+@pytest.mark.parametrize("units", ["G20", "G21"])
+@pytest.mark.parametrize("dist", ["G90", "G91"])
+@pytest.mark.parametrize("arcs", ["linearize", "keep"])
+def test_arcs_and_pieces_in_every_mode_move_by_the_corrections(units: str, dist: str,
+                                                               arcs: str) -> None:
+    if dist == "G90":
+        body = "G0 X1 Y0 Z0\nG2 X0 Y-1 I-1 J0 Z-.1 F10\nG1 X-2 Y-3 B30\nG18 G3 Z-1 X-2 R1\n"
+    else:
+        body = "G0 X1 Y0 Z0\nG91\nG2 X-1 Y-1 I-1 J0 Z-.1 F10\nG1 X-2 Y-2 B30\nG18 G3 Z-.9 X0 R1\n"
+    text = f"{units} G17\n{body}M2\n"
+    opt = ReadOptions(arcs=arcs, max_segment=0.4)
+    p = read_program(text, XYZBC, opt)
+    assert (p.kind == KIND_PIECE).any()
+    rng = np.random.default_rng(3)
+    corr = rng.uniform(-0.01, 0.01, size=p.positions.shape)
+    out = p.write(corr, None).text
+    again = read_program(out, XYZBC, ReadOptions(arcs="keep"))
+    tol = (0.5e-5 * 25.4 if units == "G20" else 0.5e-4) + 1e-9
+    np.testing.assert_allclose(again.positions, p.positions + corr, atol=tol, rtol=0)
