@@ -174,7 +174,8 @@ class OperationSpec(ProcessSpec):
     )
 
 
-PerAxis = dict[AxisLetter, Annotated[float, Field(allow_inf_nan=False, ge=0)]]
+PerAxis = dict[AxisLetter, Annotated[float, Field(allow_inf_nan=False, ge=0, le=1e6)]]
+Weights = dict[AxisLetter, Annotated[float, Field(allow_inf_nan=False, gt=0, le=1e9)]]
 
 
 class Options(Strict):
@@ -183,24 +184,26 @@ class Options(Strict):
 
     include_points: bool = Field(default=True, description="return one record per point")
     arcs: Literal["linearize", "keep", "reject"] = "linearize"
-    arc_tolerance: FiniteFloat = Field(default=0.001, gt=0, description="mm, arc linearization")
+    arc_tolerance: FiniteFloat = Field(
+        default=0.001, ge=1e-6, le=10, description="mm, chord error of arc linearization"
+    )
     provenance: bool = Field(default=True, description="open the output with a vecomp comment")
     force: bool = Field(default=False, description="compensate a program already compensated")
     passthrough_unsupported: bool = False
     direction_constraints: bool = Field(default=True, description="no new axis direction reversals")
     idle_axes: Literal["monotone", "hold", "free"] = "monotone"
-    weights: PerAxis | None = Field(
+    weights: Weights | None = Field(
         default=None, description="per axis: linear per mm, rotary per rad"
     )
     max_correction: PerAxis | None = Field(
         default=None, description="per axis, mm / deg (default 1 mm, 5 mrad)"
     )
-    characteristic_length: FiniteFloat = Field(default=100.0, gt=0, description="mm")
-    tol_linear: FiniteFloat = Field(default=1e-6, gt=0, description="mm")
-    tol_angular: FiniteFloat = Field(default=1e-9, gt=0, description="rad")
-    ratio_threshold: FiniteFloat = Field(default=20.0, gt=0)
+    characteristic_length: FiniteFloat = Field(default=100.0, ge=1e-3, le=1e6, description="mm")
+    tol_linear: FiniteFloat = Field(default=1e-6, ge=1e-12, le=1, description="mm")
+    tol_angular: FiniteFloat = Field(default=1e-9, ge=1e-15, le=1, description="rad")
+    ratio_threshold: FiniteFloat = Field(default=20.0, gt=0, le=1e12)
     max_segment: FiniteFloat | None = Field(
-        default=None, gt=0, description="mm; split longer moves"
+        default=None, ge=0.1, le=1e6, description="mm; split longer moves"
     )
 
 

@@ -4,6 +4,7 @@ schema, status codes are documented."""
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import httpx
@@ -19,7 +20,7 @@ from service.main import create_app
 from service.settings import Settings
 
 CHECKS = [not_a_server_error, response_schema_conformance, status_code_conformance]
-EXAMPLES = 20
+EXAMPLES = int(os.environ.get("VECOMP_CONTRACT_EXAMPLES", "25"))
 
 app = create_app(Settings(_env_file=None, api_keys=()))  # type: ignore[call-arg]
 asgi_schema = schemathesis.openapi.from_asgi("/openapi.json", app)
