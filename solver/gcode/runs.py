@@ -122,6 +122,23 @@ def parse_run(lines: list[str], axes: tuple[str, ...], start_motion: int,
     return RunInfo(present, vals, decs, counts), motion, feed, has_feed
 
 
+def _plain_style(text: str, k: int, counts: np.ndarray) -> np.ndarray:
+    """(k,) lines that `str.split(" ")` cuts exactly into their words and whose numbers need
+    no style care (no `+`, no leading point): the writer's quickest path."""
+    raw = np.frombuffer(text.encode("ascii"), dtype=np.uint8)
+    nl = raw == ord("\n")
+    line = np.cumsum(nl) - nl
+    blank = raw == ord(" ")
+    spaces = np.bincount(line[blank], minlength=k)
+    prev = np.concatenate([[ord("\n")], raw[:-1]])
+    nxt = np.concatenate([raw[1:], [ord("\n")]])
+    odd = (raw == ord("\t")) | (raw == ord("\r")) | (raw == ord("+"))
+    odd |= (raw == ord(".")) & ((prev == ord("-")) | (prev >= ord("A")))
+    odd |= blank & ((prev == ord("\n")) | (nxt == ord("\n")))
+    bad = np.bincount(line[odd], minlength=k)
+    return (spaces == counts - 1) & (bad == 0)
+
+
 def _decimals(joined: str, count: int) -> np.ndarray:
     """Digits after the point of each of the `count` blank-separated numbers in `joined`."""
     raw = np.frombuffer(joined.encode("ascii"), dtype=np.uint8)
@@ -194,10 +211,14 @@ def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
     touched = changed | inserted
     rows = np.flatnonzero(touched.any(axis=1))
     if rows.size:
-        texts = [np.char.mod(f"%.{int(res[i])}f", new[rows, i]).tolist() for i in range(n)]
-        changed_l = changed[rows].tolist()
-        counts_l = info.counts[rows].tolist()
-        inserted_l = inserted[rows].tolist()
+        # str.format over lists is ~3x faster than np.char.mod.
+        texts = [list(map(f"{{:.{int(res[i])}f}}".format, new[rows, i].tolist()))
+                 for i in range(n)]
+        bits = 1 << np.arange(n)
+        changed_l = (changed[rows] * bits).sum(axis=1).tolist()  # bit `col` set: changed
+        inserted_l = (inserted[rows] * bits).sum(axis=1).tolist()
+        run_text = "\n".join(d.contents[b.index:b.index + k]) + "\n"
+        plain_l = _plain_style(run_text, k, info.counts)[rows].tolist()
         col_of = {a: i for i, a in enumerate(d.axes)}
         col_of.update({a.lower(): i for i, a in enumerate(d.axes)})
         axes = d.axes
@@ -212,9 +233,9 @@ def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
             text = contents[idx]
             ch = changed_l[j]
             ins = inserted_l[j]
-            parts = text.split(" ")
-            if len(parts) == counts_l[j] and "\t" not in text and all(len(x) > 1 for x in parts):
+            if plain_l[j]:
                 # Blank-separated words (most CAM output): edit the words in place.
+                parts = text.split(" ")
                 last_axis = -1
                 lower = False
                 for pi, part in enumerate(parts):
@@ -223,15 +244,11 @@ def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
                         continue
                     last_axis = pi
                     lower = part[0].islower()
-                    if ch[col]:
-                        num = texts[col][j]
-                        orig = part[1:]
-                        if orig[0] == "+" or orig.lstrip("+-")[:1] == ".":
-                            num = format_number(float(num), res_l[col], orig)
-                        parts[pi] = part[0] + num
-                if True in ins:
+                    if ch >> col & 1:
+                        parts[pi] = part[0] + texts[col][j]
+                if ins:
                     extra = [(axes[c].lower() if lower else axes[c]) + texts[c][j]
-                             for c in range(n) if ins[c]]
+                             for c in range(n) if ins >> c & 1]
                     inserted_count += len(extra)
                     parts[last_axis + 1:last_axis + 1] = extra
                 new_text = " ".join(parts)
@@ -250,7 +267,7 @@ def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
                     continue
                 end_axis = m.end()
                 anchor_start = m.start()
-                if ch[col]:
+                if ch >> col & 1:
                     orig = m.group(2)
                     num = texts[col][j]
                     if orig[0] == "+" or orig.lstrip("+-")[:1] == ".":
@@ -260,10 +277,10 @@ def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
                     last = end_axis
                 lower = m.group(1).islower()
             out.append(text[last:end_axis])
-            if True in ins:
+            if ins:
                 sep = " " if anchor_start == 0 or text[anchor_start - 1].isspace() else ""
                 for col in range(n):
-                    if ins[col]:
+                    if ins >> col & 1:
                         letter = axes[col].lower() if lower else axes[col]
                         out.append(f"{sep}{letter}{texts[col][j]}")
                         inserted_count += 1
