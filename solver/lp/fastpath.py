@@ -116,27 +116,69 @@ def best_basic(Mr: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if r == 0:
         return np.zeros((G, n)), np.ones(G)
     combos = np.array(list(itertools.combinations(range(n), r)), dtype=np.intp)  # (nb, r)
-    sub = np.moveaxis(Mr[:, :, combos], 1, 2)  # (G, nb, r, r)
-    det, x = _det_solve(sub, c[:, None, :])
+    # Per-basis arrays in (nb, ..., G) layout: reductions and masks run over contiguous rows.
+    if r == 3:
+        det, x = _rank3_bases(Mr, c, combos)
+    else:
+        d_, x_ = _det_solve(np.moveaxis(Mr[:, :, combos], 1, 2), c[:, None, :])
+        det, x = np.ascontiguousarray(d_.T), np.ascontiguousarray(np.transpose(x_, (1, 2, 0)))
     absdet = np.abs(det)
-    good = absdet > BASIS_DET_RATIO * absdet.max(axis=1, keepdims=True)
+    good = absdet > BASIS_DET_RATIO * absdet.max(axis=0)
     with np.errstate(invalid="ignore"):
-        obj = np.where(good, np.sum(np.abs(x), axis=-1), np.inf)
-    obj[~np.isfinite(obj)] = np.inf
-    best = np.argmin(obj, axis=1)
+        obj = np.abs(x).sum(axis=1)
+    obj[~(good & np.isfinite(obj))] = np.inf
+    best = np.argmin(obj, axis=0)
     rows = np.arange(G)
-    xb = x[rows, best]
-    sel = sub[rows, best]
+    xb = x[best, :, rows]  # (G, r)
+    cols = combos[best]  # (G, r)
+    sel = np.take_along_axis(Mr, cols[:, None, :], axis=2)  # (G, r, r) chosen basis
     # One step of iterative refinement on the chosen basis: Cramer's rule is not backward
     # stable, one refinement makes the residual of the equations ~ machine precision.
     corr = c - np.einsum("gij,gj->gi", sel, xb)
     _, dx = _det_solve(sel, corr)
     xb = xb + np.where(np.isfinite(dx), dx, 0.0)
     y = np.zeros((G, n))
-    y[rows[:, None], combos[best]] = xb
-    no_basis = ~np.isfinite(obj[rows, best])
+    y[rows[:, None], cols] = xb
+    no_basis = ~np.isfinite(obj[best, rows])
     y[no_basis] = 0.0
-    return y, np.sum(det * det, axis=1)
+    return y, np.einsum("bg,bg->g", det, det)
+
+
+def _rank3_bases(
+    Mr: np.ndarray, c: np.ndarray, combos: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """det and Cramer solutions of every 3-column basis, sharing work between bases.
+
+    For basis (i, j, k): det = c_i . (c_j x c_k) and x = (b . (c_j x c_k), b . (c_k x c_i),
+    b . (c_i x c_j)) / det, so the C(n, 2) column cross products and their dots with b serve
+    all C(n, 3) bases (2.5x fewer flops than per-basis Cramer at n = 5). Components are laid
+    out as contiguous (G,) rows. Mr: (G, 3, n), c: (G, 3). Returns det (G, nb), x (G, nb, 3).
+    """
+    Mt = np.ascontiguousarray(np.moveaxis(Mr, 0, -1))  # (3, n, G)
+    ct = np.ascontiguousarray(c.T)  # (3, G)
+    n = Mt.shape[1]
+    cross: dict[tuple[int, int], np.ndarray] = {}
+    bdot: dict[tuple[int, int], np.ndarray] = {}
+    for j, k in itertools.combinations(range(n), 2):
+        u, v = Mt[:, j], Mt[:, k]
+        cr = np.stack(
+            (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+        )
+        cross[j, k] = cr
+        bdot[j, k] = np.einsum("ig,ig->g", ct, cr)
+    nb = combos.shape[0]
+    G = Mr.shape[0]
+    det = np.empty((nb, G))
+    num = np.empty((nb, 3, G))
+    for q, (i, j, k) in enumerate(combos.tolist()):
+        det[q] = np.einsum("ig,ig->g", Mt[:, i], cross[j, k])
+        num[q, 0] = bdot[j, k]
+        np.negative(bdot[i, k], out=num[q, 1])
+        num[q, 2] = bdot[i, j]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        num /= det[:, None, :]
+    num[np.broadcast_to((det == 0)[:, None, :], num.shape)] = np.inf
+    return det, num
 
 
 def fast_path(
