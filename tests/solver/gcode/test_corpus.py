@@ -39,10 +39,18 @@ def test_corpus_and_rs274_present() -> None:
     assert RS274 is not None, "rs274 missing: apt-get install linuxcnc-uspace"
 
 
+#: Read modes of test (b): arcs as chords, arcs kept, and chords plus 2 mm / 2 deg pieces.
+MODES = {
+    "linearize": ReadOptions(arcs="linearize"),
+    "keep": ReadOptions(arcs="keep"),
+    "subdivide": ReadOptions(arcs="linearize", max_segment=2.0),
+}
+
+
 @cache
 def _read(path: Path, arcs: str) -> Program | None:
     try:
-        return read_program(without_tcp(read_text(path)), AXES, ReadOptions(arcs=arcs))
+        return read_program(without_tcp(read_text(path)), AXES, MODES[arcs])
     except GcodeError:
         return None
 
@@ -124,7 +132,7 @@ def test_a_end_points_equal_rs274(path: Path) -> None:
     _compare(prog, prog.positions, run, without_tcp(read_text(path)), _tolerance(run, False))
 
 
-@pytest.mark.parametrize("arcs", ["linearize", "keep"])
+@pytest.mark.parametrize("arcs", list(MODES))
 @pytest.mark.parametrize("path", FILES, ids=IDS)
 def test_b_compensated_program_runs_and_moves_by_the_corrections(path: Path, arcs: str) -> None:
     prog, _, suffix = _accepted_by_both(path, arcs)
