@@ -167,6 +167,8 @@ def analyse(
         # a baseline cancels what it can, whatever the axes do: no direction constraints
         plan.append(("regular5", "regular (tool position and axis, five components)",
                      "optimized", five, replace(options, direction_constraints=False)))  # fmt: skip
+    if len(lines) == 0:
+        return an  # nothing to compensate (the core needs at least one point)
     for key, label, strategy, ops, opts in plan:
         comp = compensate_program(program, machine, strategy, ops, opts)
         assert comp.outcome is not None

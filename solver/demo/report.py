@@ -212,6 +212,11 @@ def render(an: Analysis, parts: ReportParts | None = None) -> str:
         parts.intro,
         f"<p class=note>vecomp {_e(__version__)}; machine {_e(an.machine.name)} "
         f"({_e(an.machine.topology.text)}); {len(an.lines)} points; {opts}.</p>",
+    ]
+    if not an.runs:
+        html_parts.append("<p>The program has no programmed points: nothing to compare.</p>")
+        return "".join(html_parts) + "</body></html>\n"
+    html_parts += [
         "<h2>Totals</h2>",
         "<p class=note>l1 sums over the points of each group: linear axes in mm, rotary axes in "
         "mrad; weighted l1 = linear + characteristic length × rotary (the optimized objective). "

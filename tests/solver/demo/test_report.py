@@ -125,3 +125,21 @@ def test_plots_from_several_threads() -> None:
     with ThreadPoolExecutor(4) as pool:
         svgs = list(pool.map(draw, range(8)))
     assert all(s == draw(i) for i, s in enumerate(svgs))  # same bytes as drawn alone
+
+
+def test_envelope_keeps_spikes() -> None:
+    from solver.demo.plots import envelope
+
+    x = np.arange(10_000.0)
+    y = np.ones_like(x)
+    y[1234] = 99.0
+    y[5000:5010] = np.nan
+    xs, ys = envelope(x, y, 100)
+    assert len(xs) == 100 and ys.max() == 99.0 and not np.isnan(ys).any()
+    short = envelope(x[:50], y[:50], 100)
+    assert np.array_equal(short[1], y[:50])
+
+
+def test_report_of_an_empty_program(machine: Machine) -> None:
+    html = report_html("G21\n(nothing to do)\n", machine)
+    assert "no programmed points" in html and "<svg" not in html
