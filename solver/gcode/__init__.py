@@ -19,8 +19,18 @@ Provenance: `write(..., provenance=make_provenance(...))` inserts the comment as
 (with the input's line ending); `read_program` refuses a program that carries one
 (AlreadyCompensatedError) unless `ReadOptions(force=True)`.
 
+Long moves (`ReadOptions.max_segment`, mm for the linear distance and degrees for the largest
+rotary step): every G1 longer than that, and every linearized arc, is cut into equal pieces, each
+a point (KIND_PIECE, the last one keeps KIND_FEED), so the core corrects the error along the move,
+not only at its end; the core picks max_segment from how fast the error varies (error gradient
+times max_segment below its tolerance). In G93 each piece gets F times the piece count, so the
+move takes the same time. Rapids are never subdivided. Unchanged moves stay one line.
+
 What is interpreted, refused or passed through: solver.gcode.interpret; how text is rewritten
-(G91, inserted words, arcs, cycles, inch): solver.gcode.writer.
+(G91, inserted words, arcs, cycles, inch): solver.gcode.writer; the vectorized path for the
+bulk of CAM output: solver.gcode.runs; which corpus programs are accepted: CORPUS.md here.
+Speed (`python -m tests.solver.gcode.speed`): 1,000,000 five-axis lines read in about 5 s and
+written back with every point corrected in about 7 s of CPU time.
 """
 
 from __future__ import annotations
