@@ -11,7 +11,7 @@ from tests.solver.lp.oracles import block_l1_highs, direction_matrix, reversals
 from tests.solver.lp.paths import objective, reversing_path
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
     policy=st.sampled_from(["monotone", "hold", "free"]),

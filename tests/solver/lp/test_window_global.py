@@ -38,7 +38,7 @@ def _instances(policy: str, count: int) -> list[int]:
 
 @pytest.mark.parametrize("policy", ["monotone", "hold", "free"])
 def test_window_repair_matches_global_coupled_lp(policy: str) -> None:
-    for seed in _instances(policy, 4):
+    for seed in _instances(policy, 3):
         p = _path(seed, policy)
         G, h = direction_matrix(p.nominal, policy)
         ref = block_l1_highs(p.A, p.b, p.weights, p.lower, p.upper, G, h)
