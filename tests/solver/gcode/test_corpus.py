@@ -31,6 +31,19 @@ from tests.solver.gcode.rs274 import RS274, Rs274Run, run_rs274
 
 FILES = corpus_files()
 IDS = [rel(p) for p in FILES]
+
+
+def _accepts(path: Path) -> bool:
+    try:
+        read_program(without_tcp(read_text(path)), AXES, ReadOptions(arcs="keep"))
+    except GcodeError:
+        return False
+    return True
+
+
+#: Programs vecomp accepts (the refused ones are checked in test_refusal_reasons).
+ACCEPTED = [p for p in FILES if _accepts(p)]
+ACCEPTED_IDS = [rel(p) for p in ACCEPTED]
 _G53_RE = re.compile(r"g\s*0*53(?![\d.])", re.I)
 
 
@@ -126,14 +139,14 @@ def _accepted_by_both(path: Path, arcs: str) -> tuple[Program, Rs274Run, str]:
     return prog, run, suffix
 
 
-@pytest.mark.parametrize("path", FILES, ids=IDS)
+@pytest.mark.parametrize("path", ACCEPTED, ids=ACCEPTED_IDS)
 def test_a_end_points_equal_rs274(path: Path) -> None:
     prog, run, _ = _accepted_by_both(path, "keep")
     _compare(prog, prog.positions, run, without_tcp(read_text(path)), _tolerance(run, False))
 
 
 @pytest.mark.parametrize("arcs", list(MODES))
-@pytest.mark.parametrize("path", FILES, ids=IDS)
+@pytest.mark.parametrize("path", ACCEPTED, ids=ACCEPTED_IDS)
 def test_b_compensated_program_runs_and_moves_by_the_corrections(path: Path, arcs: str) -> None:
     prog, _, suffix = _accepted_by_both(path, arcs)
     corr = _corrections(prog.positions)

@@ -77,7 +77,7 @@ _LINES = st.lists(
 )
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=600, deadline=None)
 @given(_LINES, st.sampled_from(["\n", "\r\n"]), st.booleans())
 def test_fuzz_never_crashes_and_round_trips(lines: list[str], eol: str, passthrough: bool) -> None:
     text = eol.join(lines)
@@ -91,3 +91,12 @@ def test_fuzz_never_crashes_and_round_trips(lines: list[str], eol: str, passthro
     assert prog.positions.shape == (len(prog.line), 6)
     assert np.isfinite(prog.positions).all()
     assert prog.write(np.zeros_like(prog.positions), None).text == text
+    corr = np.random.default_rng(len(text)).uniform(-0.1, 0.1, size=prog.positions.shape)
+    try:
+        out = prog.write(corr, None).text
+    except GcodeError:
+        return  # e.g. a canned cycle that cannot take the correction: refused, not crashed
+    again = read_program(out, ("X", "Y", "Z", "A", "B", "C"),
+                         ReadOptions(passthrough_unsupported=passthrough, arcs="keep"))
+    if not prog.passthrough:
+        assert again.positions.shape[0] >= prog.positions.shape[0]
