@@ -211,12 +211,18 @@ class Interpreter:
                         self._block(idx, ln, [(a.upper(), b) for a, b in words], None)
                     except _RefusalError as r:
                         self._refused(r, ln)
+                    except UnsupportedGcodeError as e:
+                        self._refused(_RefusalError(e, moves=True), ln)
                 idx += 1
                 continue
             try:
                 self._slow_line(idx, ln, content)
             except _RefusalError as r:
                 self._refused(r, ln)
+            except UnsupportedGcodeError as e:
+                # Refused deep in a motion (arcs="reject", G87, ...): the block may have set
+                # modes already, so everything after it is passed through as well.
+                self._refused(_RefusalError(e, moves=True), ln)
             idx += 1
         self._flush()
         n = self.n

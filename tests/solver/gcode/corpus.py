@@ -6,7 +6,9 @@ import os
 import re
 from pathlib import Path
 
-CORPUS = Path(os.environ.get("VECOMP_CORPUS", "/work/shared/corpus"))
+#: The shared corpus next to the repository (`../shared/corpus`), or $VECOMP_CORPUS.
+CORPUS = Path(os.environ.get(
+    "VECOMP_CORPUS", Path(__file__).resolve().parents[3].parent / "shared" / "corpus"))
 AXES = ("X", "Y", "Z", "A", "B", "C")
 _TCP_LINE_RE = re.compile(r"^([ \t]*)(M42[89]\b)", re.I | re.M)
 

@@ -208,3 +208,12 @@ def test_provenance_refused_unless_forced() -> None:
         read_program(text, XYZ)
     assert info.value.line == 1
     assert read_program(text, XYZ, ReadOptions(force=True)).line.tolist() == [2, 3]
+
+
+def test_refusals_inside_motions_pass_through_too() -> None:
+    opt = ReadOptions(arcs="reject", passthrough_unsupported=True)
+    p = read_program("G0 X0 Y0\nG2 X2 Y0 I1 J0 F1\nG0 X5\n", XYZ, opt)
+    assert [x.line for x in p.passthrough] == [2, 3] and p.line.tolist() == [1]
+    p = read_program("G0 Z5\nG87 X1 Y1 R2 Z-1 I1 J0 K-3 F1\n", XYZ,
+                     ReadOptions(passthrough_unsupported=True))
+    assert [x.line for x in p.passthrough] == [2]
