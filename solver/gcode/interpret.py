@@ -101,7 +101,7 @@ OTHER_LETTERS = frozenset("NFSTHDPQRLIJK")
 _TRAORI_RE = re.compile(r"\b(TRAORI|TRAFOOF|CYCLE800)\b", re.I)
 _OWORD_KIND_RE = re.compile(
     r"[ \t]*/?[ \t]*(?:[Nn][ \t]*\d+(?:\.\d*)?[ \t]*)?[Oo][ \t]*(?:<[^>]*>|\d+|\[[^\]]*\])"
-    r"[ \t]*([A-Za-z]*)"
+    r"[ \t]*([A-Za-z]*)", re.A
 )
 _AXIS_LETTER_RE = re.compile(r"[XYZABCUVWxyzabcuvw]")
 

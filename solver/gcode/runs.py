@@ -25,13 +25,14 @@ if TYPE_CHECKING:
 _NUM = r"[+-]?(?:\d+\.?\d*|\.\d+)"
 SIMPLE_LINE_RE = re.compile(
     r"[ \t]*(?:[Nn]\d+[ \t]*)?(?:[Gg]0*[01][ \t]*)?(?:[XYZABCxyzabc][ \t]*" + _NUM
-    + r"[ \t]*)+(?:[Ff][ \t]*" + _NUM + r"[ \t]*)?"
+    + r"[ \t]*)+(?:[Ff][ \t]*" + _NUM + r"[ \t]*)?",
+    re.A,
 )
-_SIMPLE_ML_RE = re.compile(r"^" + SIMPLE_LINE_RE.pattern + r"\r?$", re.M)
+_SIMPLE_ML_RE = re.compile(r"^" + SIMPLE_LINE_RE.pattern + r"\r?$", re.M | re.A)
 _KEEP_LETTERS = str.maketrans("", "", "0123456789+-. \t\r")
 _BLANK_LETTERS = str.maketrans({c: " " for c in
                                 "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz\n"})
-_WORD_RE = re.compile(r"([A-Za-z])[ \t]*(" + _NUM + r")")
+_WORD_RE = re.compile(r"([A-Za-z])[ \t]*(" + _NUM + r")", re.A)
 MIN_RUN = 16  #: shorter runs go line by line (the numpy set-up would cost more)
 
 

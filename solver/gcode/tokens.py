@@ -22,10 +22,10 @@ from solver.errors import GcodeError, UnsupportedGcodeError
 NUMBER = r"[+-]?[ \t]*(?:\d+\.?\d*|\.\d+)"
 
 #: One word: letter, optional blanks, number. Group 1 letter, group 2 number (may hold blanks).
-WORD_RE = re.compile(r"([A-Za-z])[ \t]*(" + NUMBER + r")")
+WORD_RE = re.compile(r"([A-Za-z])[ \t]*(" + NUMBER + r")", re.A)
 
 #: A line without comments, parameters or O-words: the fast path of the interpreter.
-PLAIN_LINE_RE = re.compile(r"[ \t]*/?(?:[ \t]*[A-Za-z][ \t]*" + NUMBER + r")*[ \t]*")
+PLAIN_LINE_RE = re.compile(r"[ \t]*/?(?:[ \t]*[A-Za-z][ \t]*" + NUMBER + r")*[ \t]*", re.A)
 
 _TOKEN_RE = re.compile(
     r"(?P<ws>[ \t\r\f\v]+)"
@@ -33,14 +33,16 @@ _TOKEN_RE = re.compile(
     r"|(?P<semi>;.*)"
     r"|(?P<word>([A-Za-z])[ \t]*(" + NUMBER + r"))"
     r"|(?P<bad>.)",
-    re.S,
+    re.S | re.A,  # ASCII digits only: float() would read other scripts' digits
 )
 
 #: An O-word line (`o100 sub`, `o<name> call`, `O[#1] ...`), after an optional N word.
-OWORD_RE = re.compile(r"[ \t]*/?[ \t]*(?:[Nn][ \t]*\d+(?:\.\d*)?[ \t]*)?[Oo][ \t]*(?:<|\d|\[|#)")
+OWORD_RE = re.compile(
+    r"[ \t]*/?[ \t]*(?:[Nn][ \t]*\d+(?:\.\d*)?[ \t]*)?[Oo][ \t]*(?:<|\d|\[|#)", re.A)
 
 #: A pure parameter assignment `#1 = ...` / `#<name> = ...` (no motion on the line).
-ASSIGN_RE = re.compile(r"[ \t]*/?[ \t]*#[ \t]*(?:<(?P<name>[^>]*)>|(?P<num>\d+))[ \t]*=")
+ASSIGN_RE = re.compile(
+    r"[ \t]*/?[ \t]*#[ \t]*(?:<(?P<name>[^>]*)>|(?P<num>\d+))[ \t]*=", re.A)
 
 PERCENT_RE = re.compile(r"[ \t]*%")
 

@@ -51,6 +51,7 @@ def test_markers() -> None:
         ("G1 X", 4, GcodeError),
         ("G1 X1 $", 7, GcodeError),
         ("G0 @1.5 ^0", 4, UnsupportedGcodeError),
+        ("G1 X\u0661\u0662 F1", 4, GcodeError),  # only ASCII digits are numbers
     ],
 )
 def test_errors_name_line_and_column(text: str, column: int, error: type[GcodeError]) -> None:
@@ -66,14 +67,14 @@ def test_split_lines_round_trip(text: str) -> None:
     assert all("\n" not in c for c in contents)
 
 
-_ALPHABET = st.sampled_from(list("GXYZABCIJKRFNMPLOUVW0123456789.+- \t()[]#<>;%/\r\n@^=é$"))
+_ALPHABET = st.sampled_from(list("GXYZABCIJKRFNMPLOUVW0123456789.+- \t()[]#<>;%/\r\n@^=é$\u0661²"))
 _LINES = st.lists(
     st.one_of(
         st.text(alphabet=_ALPHABET, max_size=30),
         st.sampled_from(["G1 X1 F100", "G91", "G2 X1 Y1 I.5 J.5", "G81 R1 Z-1 X2", "G20",
                          "G0 Z5", "G3 X0 Y0 R2", "G92 X0", "(VECOMP PROCESS=drilling)", "M2"]),
     ),
-    max_size=12,
+    max_size=40,  # long enough for the vectorized runs (solver.gcode.runs.MIN_RUN lines)
 )
 
 
