@@ -18,8 +18,10 @@ algebra, a vectorized numpy minimum-2-norm solve of the filtered equations F H J
 weighted 1-norm s.t. the filtered equations and the bounds; the least-squares relaxation where
 that is infeasible), timed on an evenly spaced sample and extrapolated to all points.
 
-Medians over the repeats; a run longer than --timeout is stopped and reported as such (larger
-sizes of that path are then skipped). The targets of issue 5 are checked at the end.
+Medians over the repeats (wall time; the CPU time of the in-process runs is shown too, since other
+jobs on a shared 2-core machine inflate wall times); a run longer than --timeout is stopped and
+reported as such (larger sizes of that path are then skipped). The targets of issue 5 are
+checked at the end.
 
     python -m bench.run                              # 1e4, 1e5, 1e6 lines, every path
     python -m bench.run --sizes 10000 --paths inprocess --repeats 5
@@ -94,6 +96,7 @@ def _worker_inprocess(program: Path, output: Path, include_points: bool) -> dict
 
     machine = api.load_machine(api.bundled_machines()[MACHINE])
     options = api.CompensateOptions(include_points=include_points)
+    c0 = time.process_time()
     t0 = time.perf_counter()
     text = program.read_text()
     t1 = time.perf_counter()
@@ -107,6 +110,7 @@ def _worker_inprocess(program: Path, output: Path, include_points: bool) -> dict
     phases["other"] = total - sum(phases.values())
     return {
         "seconds": total,
+        "cpu_seconds": time.process_time() - c0,
         "phases": phases,
         "import_seconds": import_s,
         "points": result.summary.points,
@@ -548,9 +552,9 @@ def _bench(args: argparse.Namespace, sizes: list[int], work: Path) -> int:
 
 def _report(args: argparse.Namespace, sizes: list[int], results: dict[str, dict[int, list[Run]]],
             ratios: Run | None, drilling: str) -> None:  # fmt: skip
-    _say("\n| path | lines | runs | median s | lines/s | peak RSS MB | parse | compensate | "
-         "points | write | other |")  # fmt: skip
-    _say("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    _say("\n| path | lines | runs | median s | CPU s | lines/s | peak RSS MB | parse | "
+         "compensate | points | write | other |")  # fmt: skip
+    _say("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for path, by_size in results.items():
         for n in sizes:
             runs = by_size.get(n)
@@ -568,7 +572,9 @@ def _report(args: argparse.Namespace, sizes: list[int], results: dict[str, dict[
                      ph_other if ph else None]  # fmt: skip
             status = _fmt_s(med) if med is not None else next(
                 (r.error or "?" for r in runs if r.seconds is None), "-")
-            _say(f"| {path} | {n:,d} | {len(runs)} | {status} | {rate} | "
+            cpus = [r.info["cpu_seconds"] for r in good if "cpu_seconds" in r.info]
+            cpu = _fmt_s(statistics.median(cpus)) if cpus else "-"
+            _say(f"| {path} | {n:,d} | {len(runs)} | {status} | {cpu} | {rate} | "
                  f"{_fmt_mb(_peak(runs))} | " + " | ".join(_fmt_s(c) for c in cells) + " |")
     extra = [(p, n, r.info) for p, bs in results.items() for n, rs in bs.items() for r in rs[:1]
              if r.info.get("points")]  # fmt: skip
