@@ -19,7 +19,8 @@ Rules (see also the package docstring):
 * Canned cycles: hole axes like any axis word; drill axis: the hole's correction moves R and the
   bottom together (G90: R and Z words both + c; G91: R word + (c - applied), Z word unchanged),
   sticky R / Z words are inserted on continuation lines where the written sticky value differs.
-  L repeats need one correction for every repeat (G91: no change at all), else refused.
+  L repeats that need different corrections (or, in G91, a hole correction at all) are unrolled:
+  the line without its L word plus one continuation line per further hole.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 
 from solver.errors import GcodeError, UnsupportedGcodeError
 from solver.gcode import arcs
-from solver.gcode.blocks import EVENT_G92, EVENT_G92_RESET, Block
+from solver.gcode.blocks import EVENT_G92, EVENT_G92_RESET, Block, CycleInfo
 from solver.gcode.numbers import (
     DECIMALS_DEG,
     DECIMALS_INCH,
@@ -392,28 +393,68 @@ class Writer:
         cy = b.cycle
         assert cy is not None
         line = b.index + 1
-        if b.count > 1 and np.ptp(rows, axis=0).any():
-            raise UnsupportedGcodeError(
-                "canned cycle with L repeats needs one correction for all its holes; unroll the "
-                "repeats", line=line)
-        c = rows[0]
-        d = cy.drill
-        if b.incremental and b.count > 1:
-            hole_c = np.delete(c, d)
-            hole_a = np.delete(np.asarray(self.applied), d)
-
-            # Equal up to what the written numbers can express (0.5e-4 mm, 0.5e-5 inch).
-            tol = 0.5 * 10.0 ** -(DECIMALS_INCH if b.scale != 1.0 else DECIMALS_MM) * b.scale
-            if (np.abs(hole_c - hole_a) > tol).any():
-                raise UnsupportedGcodeError(
-                    "incremental canned cycle with L repeats cannot take a hole correction; "
-                    "unroll the repeats", line=line)
         rot = [i for i in range(self.n) if self.rotary[i]]
-        if any(abs(c[i] - self.applied[i]) >= 0.5e-4 for i in rot):
+        if any(abs(float(c[i]) - self.applied[i]) >= 0.5e-4 for c in rows for i in rot):
             raise UnsupportedGcodeError(
                 "a canned cycle cannot take a rotary-axis correction (rotary words are not "
                 "allowed in canned cycles)", line=line)
+        if b.count > 1 and self._repeats_differ(b, rows):
+            self._cycle_unrolled(b, rows)
+            return
         text, words = self._tokens(b)
+        self._commit(b, self._cycle_text(b, rows[0], text, words))
+
+    def _repeats_differ(self, b: Block, rows: np.ndarray) -> bool:
+        """L repeats share their words: they can keep them only if every hole takes the same
+        correction and, in G91, the hole axes need no change (each repeat adds the step)."""
+        if np.ptp(rows, axis=0).any():
+            return True
+        if not b.incremental:
+            return False
+        assert b.cycle is not None
+        d = b.cycle.drill
+        # Equal up to what the written numbers can express (0.5e-4 mm, 0.5e-5 inch).
+        tol = 0.5 * 10.0 ** -(DECIMALS_INCH if b.scale != 1.0 else DECIMALS_MM) * b.scale
+        hole_c = np.delete(rows[0], d)
+        hole_a = np.delete(np.asarray(self.applied), d)
+        return bool((np.abs(hole_c - hole_a) > tol).any())
+
+    def _cycle_unrolled(self, b: Block, rows: np.ndarray) -> None:
+        """Write L repeats as the line without L plus one continuation line per further hole
+        (its hole-axis words, or its bottom word when it has none), each with its correction;
+        continuation lines mean the same in rs274: sticky R / bottom, same initial level."""
+        cy = b.cycle
+        assert cy is not None
+        text, words = self._tokens(b)
+        lw = next(w for w in words if w.letter == "L")
+        cut = lw.start
+        while cut > 0 and text[cut - 1] in " \t":
+            cut -= 1
+        first_text = text[:cut] + text[lw.end:]
+        dletter = self.d.axes[cy.drill]
+        hole = [w for w in words if w.letter in "XYZABC" and w.letter != dletter]
+        if not hole:
+            hole = [w for w in words if w.letter == dletter]
+        cont = " ".join(text[w.start:w.end] for w in hole)
+        outs = []
+        for r in range(b.count):
+            one = CycleInfo(cy.drill, cy.r_word, cy.z_word, cy.retract_to_r,
+                            cy.retract_level_is_r, 1, cy.starts_il and r == 0)
+            sub = Block(b.index, b.first + r, 1, b.event, b.incremental, b.scale, False,
+                        b.offset, cycle=one)
+            t = first_text if r == 0 else cont
+            outs.append(self._cycle_text(sub, rows[r], t, tokenize_line(t, b.index + 1).words))
+        eol = self.d.endings[b.index] or self.eol
+        self.new_lines[b.index] = eol.join(outs)
+        self.result.changed_lines += 1
+        self.result.added_lines += b.count - 1
+
+    def _cycle_text(self, b: Block, c: np.ndarray, text: str, words: list[Word]) -> str:
+        """One cycle line (one hole) corrected by `c`; updates `applied` and the sticky R / Z."""
+        cy = b.cycle
+        assert cy is not None
+        d = cy.drill
+        rot = [i for i in range(self.n) if self.rotary[i]]
         edit = _LineEdit(text)
         prev_applied = list(self.applied)
         new_applied = self._axis_edits(b, text, words, c, edit, skip=frozenset({d, *rot}))
@@ -462,7 +503,7 @@ class Writer:
         else:
             new_applied[d] = self.il_applied
         self.applied = new_applied
-        self._commit(b, edit.result())
+        return edit.result()
 
 
 def write_program(data: ProgramData, corrections: np.ndarray) -> WriteResult:

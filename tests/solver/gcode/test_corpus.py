@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.errors import GcodeError, UnsupportedGcodeError
+from solver.errors import GcodeError
 from solver.gcode import KIND_HOLE, Program, ReadOptions, read_program
 from tests.solver.gcode.corpus import (
     AXES,
@@ -150,13 +150,9 @@ def test_a_end_points_equal_rs274(path: Path) -> None:
 def test_b_compensated_program_runs_and_moves_by_the_corrections(path: Path, arcs: str) -> None:
     prog, _, suffix = _accepted_by_both(path, arcs)
     corr = _corrections(prog.positions)
-    try:
-        result = prog.write(corr, None)
-    except UnsupportedGcodeError as e:
-        # Only cycles with L repeats or rotary corrections refuse varying corrections.
-        assert "canned cycle" in e.detail, e
-        corr = np.tile([0.004, -0.003, 0.002, 0.0, 0.0, 0.0], (len(corr), 1))
-        result = prog.write(corr, None)
+    if (prog.kind == KIND_HOLE).any():
+        corr[:, 3:] = 0.0  # canned cycles refuse rotary corrections (no rotary words there)
+    result = prog.write(corr, None)
     run = run_rs274(result.text + suffix)
     assert run.ok, run.error
     _compare(prog, prog.positions + corr, run, without_tcp(read_text(path)),

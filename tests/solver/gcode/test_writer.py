@@ -153,10 +153,25 @@ def test_cycle_r_and_bottom_move_together_sticky_words_inserted() -> None:
     _assert_moved_by(p, corr, out.text, XYZ)
 
 
-def test_incremental_cycle_repeats_refuse_varying_corrections() -> None:
-    p = read_program("G0 X0 Y0 Z5\nG91 G81 X1 R-2 Z-1 L3 F100\n", XYZ)
+def test_cycle_repeats_unrolled_when_their_corrections_differ() -> None:
+    p = read_program("G0 X0 Y0 Z5\nG91 G81 X1 R-2 Z-1 L3 F100\nG90 G0 Z5\n", XYZ)
     corr = np.zeros(p.positions.shape)
     corr[2, 0] = 0.01
+    corr[3, 2] = -0.02
+    out = p.write(corr, None)
+    assert out.text.splitlines()[1:5] == ["G91 G81 X1 R-2 Z-1 F100", "X1.0100",
+                                          "X0.9900 R-2.0200", "G90 G0 Z5"]
+    assert out.added_lines == 2
+    _assert_moved_by(p, corr, out.text, XYZ)
+    rows = p.positions[1:4] + corr[1:4]
+    again = read_program(out.text, XYZ)
+    np.testing.assert_allclose(again.positions[1:4], rows, atol=1e-9)
+
+
+def test_cycle_rotary_correction_refused() -> None:
+    p = read_program("G0 X0 Y0 Z5 B0\nG81 X1 R2 Z-1 F100\n", XYZBC)
+    corr = np.zeros(p.positions.shape)
+    corr[1, 3] = 0.01
     with pytest.raises(UnsupportedGcodeError) as info:
         p.write(corr, None)
     assert info.value.line == 2
