@@ -78,12 +78,17 @@ def sweep(
     return s + (-1 if cw else 1) * 2 * math.pi * extra
 
 
+def chord_count_real(radius: float, angle: float, tolerance: float) -> float:
+    """Chords (unrounded) so that the sagitta `r (1 - cos(phi/2))` stays within `tolerance`."""
+    if radius <= tolerance:
+        return abs(angle) / (math.pi / 2)
+    max_phi = 2 * math.acos(1 - tolerance / radius)
+    return abs(angle) / max_phi if max_phi > 0 else math.inf
+
+
 def chord_count(radius: float, angle: float, tolerance: float) -> int:
     """Chords needed so that the sagitta `r (1 - cos(phi/2))` stays within `tolerance` (mm)."""
-    if radius <= tolerance:
-        return max(1, math.ceil(abs(angle) / (math.pi / 2)))
-    max_phi = 2 * math.acos(1 - tolerance / radius)
-    return max(1, math.ceil(abs(angle) / max_phi - 1e-9))
+    return max(1, math.ceil(chord_count_real(radius, angle, tolerance) - 1e-9))
 
 
 def arc_points(

@@ -65,6 +65,8 @@ from solver.gcode.tokens import (
 )
 
 MM_PER_INCH = 25.4
+MAX_PIECES = 100_000  #: chords or pieces one source line may become
+MAX_ABS_VALUE = 1e9  #: mm / deg (or program units): larger word values are refused as absurd
 ALL_AXES = "XYZABC"
 ROTARY = frozenset("ABC")
 
@@ -386,6 +388,10 @@ class Interpreter:
         vals: dict[str, float] = {}
         axis_words: dict[int, float] = {}
         for k, (letter, num) in enumerate(words):
+            if len(num) > 20 and not abs(float(num.replace(" ", "").replace("\t", ""))) < \
+                    MAX_ABS_VALUE:
+                raise GcodeError(f"{letter} value out of range", line=ln,
+                                 column=self._col(spans, k))
             if letter == "G":
                 v = float(num.replace(" ", "").replace("\t", ""))
                 code = round(v * 10)
@@ -608,7 +614,14 @@ class Interpreter:
         assert ms is not None
         lin = math.sqrt(sum((p1[i] - p0[i]) ** 2 for i in range(self.n) if not self.rotary[i]))
         rot = max((abs(p1[i] - p0[i]) for i in range(self.n) if self.rotary[i]), default=0.0)
-        return max(1, math.ceil(max(lin, rot) / ms - 1e-9))
+        return self._limit(max(lin, rot) / ms, "move")
+
+    def _limit(self, pieces: float, what: str) -> int:
+        """Pieces for one line (at least 1), refusing absurd counts (huge moves, tiny limits)."""
+        if not pieces < MAX_PIECES:
+            raise GcodeError(f"{what} would need more than {MAX_PIECES} pieces (tolerance or "
+                             "max_segment too small for its size)", line=self.cur + 1)
+        return max(1, math.ceil(pieces - 1e-9))
 
     def _plane_axes(self, ln: int) -> tuple[int, int, str, str]:
         names = {170: ("X", "Y", "I", "J"), 180: ("Z", "X", "K", "I"), 190: ("Y", "Z", "J", "K")}
@@ -660,12 +673,13 @@ class Interpreter:
             count = 1
         else:
             radius = math.hypot(start[0] - center[0], start[1] - center[1])
-            count = arcs.chord_count(radius, angle, self.opt.arc_tolerance)
+            count = self._limit(float(arcs.chord_count_real(radius, angle,
+                                                            self.opt.arc_tolerance)), "arc")
             if self.opt.max_segment is not None:
                 length = math.hypot(abs(angle) * radius, *(
                     (p1[k] - p0[k]) for k in range(self.n) if k not in (i, j)
                     and not self.rotary[k]))
-                count = max(count, math.ceil(length / self.opt.max_segment - 1e-9))
+                count = max(count, self._limit(length / self.opt.max_segment, "arc"))
             f = np.arange(1, count + 1, dtype=np.float64) / count
             rows = arcs.arc_points(p0, p1, (i, j), center, angle, f)
             self._emit(rows.ravel().tolist(), count, KIND_ARC_CHORD, ln, KIND_ARC_CHORD)

@@ -89,8 +89,8 @@ def parse_run(lines: list[str], axes: tuple[str, ...], start_motion: int,
     line_id = line_id[keep]
     joined = " ".join(text.translate(_BLANK_LETTERS).split())
     values = np.fromstring(joined, sep=" ")
-    if len(values) != len(letters):
-        return None
+    if len(values) != len(letters) or not (np.abs(values) < 1e9).all():
+        return None  # the line path reports what is wrong
     decimals = _decimals(joined, len(values))
     present = np.zeros((k, n), dtype=bool)
     vals = np.zeros((k, n))

@@ -217,3 +217,15 @@ def test_refusals_inside_motions_pass_through_too() -> None:
     p = read_program("G0 Z5\nG87 X1 Y1 R2 Z-1 I1 J0 K-3 F1\n", XYZ,
                      ReadOptions(passthrough_unsupported=True))
     assert [x.line for x in p.passthrough] == [2]
+
+
+def test_absurd_values_and_piece_counts_are_errors_not_crashes() -> None:
+    with pytest.raises(GcodeError) as info:
+        read_program("G1 X" + "9" * 400 + " F1\n", XYZ)
+    assert (info.value.line, info.value.column) == (1, 4)
+    with pytest.raises(GcodeError) as info:
+        read_program("G0 X0 Y0\nG2 X1e9 Y0 R5e8 F1\n".replace("1e9", "9" * 12)
+                     .replace("5e8", "5" * 12), XYZ)
+    assert info.value.line == 2
+    with pytest.raises(GcodeError):
+        read_program("G0 X0\nG1 X1000000 F1\n", XYZ, ReadOptions(max_segment=0.001))
