@@ -12,8 +12,18 @@ passed through and listed when `ReadOptions.passthrough_unsupported`):
   O-word flow and calls, M98/M99, TCP / tilted-plane modes (G43.4, G43.5, G68.2, M128, TRAORI,
   M428), G10, G28/G30, G38.x probing, G33/G76 threading, G5.x splines, cutter compensation
   G41/G42, G43.1/G43.2, G7, G92.3, polar words (`@`, `^`), unknown G codes and letters.
+* canned cycles G73, G81-G86, G88, G89 (G17/G18/G19, G90/G91, G98/G99, sticky R and bottom,
+  L repeats, continuation lines, the initial level kept as rs274 keeps it); refused: G87 (back
+  boring), G84 outside G17 (rs274 2.9 feeds another axis there), rotary words in cycles.
+* an explicit G0/G1 without axis words is a zero-length move (a point), an explicit G2/G3
+  without plane words a full circle, as rs274 2.9 does.
+* G53 words are machine positions; the active tool length offset is not known here (rs274
+  subtracts it from what it prints), G43/G49 and T/M6 change no position.
 * block delete `/`: the line is executed (rs274's block-delete switch is off).
-* M2 / M30 and a closing `%` end the program: later lines are copied unchanged.
+* M2 / M30 and a closing `%` end the program: later lines are copied unchanged (a `%` after
+  code that no `%` opened also ends it; rs274 rejects such a file, vecomp accepts it).
+* numbers are ASCII only; values beyond 1e9 and lines that would become more than MAX_PIECES
+  chords or pieces are GcodeErrors.
 * passing through a refused line that can move axes (or a TCP region) makes every later
   position unknown, so every later line is passed through too (each is listed); an O-word
   subroutine definition (`o.. sub` .. `o.. endsub`) is passed through without that effect
