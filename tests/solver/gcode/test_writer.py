@@ -255,3 +255,11 @@ def test_arcs_and_pieces_in_every_mode_move_by_the_corrections(units: str, dist:
     again = read_program(out, XYZBC, ReadOptions(arcs="keep"))
     tol = (0.5e-5 * 25.4 if units == "G20" else 0.5e-4) + 1e-9
     np.testing.assert_allclose(again.positions, p.positions + corr, atol=tol, rtol=0)
+
+
+def test_write_result_lists_passed_through_lines() -> None:
+    text = "G0 X0\nG1 X#1 F1\nG0 X2\n"
+    p = read_program(text, XYZ, ReadOptions(passthrough_unsupported=True))
+    out = p.write(np.full(p.positions.shape, 0.01), None)
+    assert out.text == "G0 X0.0100 Y0.0100 Z0.0100\nG1 X#1 F1\nG0 X2\n"
+    assert [x.line for x in out.passthrough] == [2, 3]
