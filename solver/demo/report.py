@@ -55,7 +55,7 @@ def _e(x: object) -> str:
 def _num(v: float | None, scale: float = 1.0, digits: int = 3) -> str:
     if v is None or not math.isfinite(v):
         return "–"
-    return f"{v * scale:.{digits}f}"
+    return f"{round(v * scale, digits) + 0.0:.{digits}f}"  # + 0.0: no "-0.000"
 
 
 def _pct(v: float | None) -> str:
