@@ -129,12 +129,16 @@ class Outcome:
 
 
 def _chunked_twist(k: Kinematics, q_desired: Array, q_command: Array) -> tuple[Array, Array]:
+    if len(q_desired) == 0:
+        return np.zeros((0, 6)), np.zeros(0, dtype=bool)
     parts = [k.residual_twist(q_desired[s : s + CHUNK], q_command[s : s + CHUNK])
              for s in range(0, len(q_desired), CHUNK)]  # fmt: skip
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
 def _chunked_jacobian(k: Kinematics, q: Array) -> Array:
+    if len(q) == 0:
+        return np.zeros((0, 6, len(k.axes)))
     return np.concatenate([k.jacobian(q[s : s + CHUNK]) for s in range(0, len(q), CHUNK)])
 
 
@@ -215,7 +219,8 @@ def compensate_points(
     # Newton) method, contracting by about |delta| ~ 1e-4 per step, and it keeps a pole a pole:
     # at B = 0 a Jacobian re-evaluated at B + dB would trade a tiny EAV for a huge C motion.
     A = to_feature_frame(R, _chunked_jacobian(k, q0)) * relevant[:, :, None]
-    for iterations in range(1, MAX_ITERATIONS + 1):
+    # a program without motion has nothing to solve (and the LP layer wants a toolpath)
+    for iterations in range(1, MAX_ITERATIONS + 1 if n_pts else 1):
         b = (np.einsum("nij,nj->ni", A, delta) - residual_f) * relevant
         b[quiet] = 0.0
         if strategy == "optimized":

@@ -201,3 +201,10 @@ def test_property_relevant_residual_below_tolerance(seed: int, topo: str) -> Non
     assert ok.mean() > 0.9
     res = np.abs(out.residual_f) * out.relevant
     assert np.all(res[ok, :3] <= 1e-6) and np.all(res[ok, 3:] <= 1e-9)
+
+
+@pytest.mark.parametrize("strategy", ["optimized", "regular"])
+def test_no_points_is_not_an_error(strategy: str) -> None:
+    m = machine_from_dict(demo_dict())
+    out = compensate_points(m, np.zeros((0, 5)), [FACE], np.zeros(0, int), strategy)
+    assert out.correction.shape == (0, 5) and out.iterations == 0

@@ -1,5 +1,5 @@
 %
-(vecomp sample: five-axis moves on the demo wCBXbZYt machine, mm)
+(Sample program for the vecomp demo machine wCBXbZYt: five-axis moves, mm)
 G21 G90 G94 G17
 G0 Z50.
 G0 X100. Y200. B0. C30.
