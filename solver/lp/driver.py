@@ -1,9 +1,9 @@
 """`solve`: fast path for every point, general solver where bounds or direction rules bind.
 
 1. `fastpath.fast_path` gives every point its exact unconstrained (lexicographic) optimum.
-2. Points whose optimum leaves their bounds are re-solved as one block of independent points
-   (`window.solve_points` without direction rules); their reached reduced residual becomes
-   their target for the windows.
+2. Points whose optimum leaves their bounds are re-solved in blocks of independent points
+   (`window.solve_points` without direction rules, BLOCK points per sparse problem); what they
+   reach (reduced rows E_k d_k) becomes their target for the windows.
 3. Direction rules are checked over the whole path (vectorized). Every violated step gets a
    window of +-W points; a window edge never cuts an idle run of a held or monotone axis (it is
    moved to the run's end), overlapping or touching windows are merged, and each window is

@@ -56,7 +56,8 @@ class LPSolution:
     at_bound: (N, n) delta at its lower or upper bound, where the bound interval is not 0-width.
     reversal_held: (N,) point lies in a repaired window (one whose per-point optima had violated
         a direction rule) and a direction rule of a step next to it (k-1 -> k or k -> k+1) is
-        active in the result: the point's correction is held back by the no-reversal rule.
+        active in the result (an inequality at zero, or a hold): the point's correction is held
+        back by the no-reversal rule.
     general: (N,) point was solved by the general (sparse, backend) solver, not the fast path.
     """
 

@@ -52,6 +52,7 @@ def _l1(stage: Stage, d: np.ndarray) -> float:
 def test_backends_agree_on_window_lp(seed: int) -> None:
     stage, A, b = _random_window(seed)
     K, n = stage.K, stage.n
+    assert stage.weights is not None
     ref = block_l1_highs(
         A,
         b,
