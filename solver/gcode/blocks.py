@@ -75,3 +75,5 @@ class Block:
     inverse_time: bool = False
     feed: float = 0.0
     run: RunInfo | None = None  #: a run of `count` simple lines from `index` (solver.gcode.runs)
+    #: nominal position before the block when it is not the previous point (after a cycle)
+    start: tuple[float, ...] | None = None

@@ -181,6 +181,7 @@ class Interpreter:
         self.tainted_by: int | None = None
         self.contents: list[str] = []
         self.cur = 0  # 0-based index of the line being interpreted
+        self.after_cycle = False  # the current position is not the last point (see _add_motion)
 
     # ----------------------------------------------------------------- driver
     def run(self, text: str) -> ProgramData:
@@ -294,7 +295,7 @@ class Interpreter:
         self.chunks_kind.append(np.where(motion == 0, KIND_RAPID, KIND_FEED).astype(np.int8))
         self.chunks_fm.append(np.full(k, self.feed_mode, dtype=np.int8))
         self.chunk_rows += k
-        self.blocks.append(Block(i0, first, k, EVENT_MOTION, self.incremental, self.scale, False,
+        self._add_motion(Block(i0, first, k, EVENT_MOTION, self.incremental, self.scale, False,
                                  self.offset_t, run=words))
         self.pos = pos[-1].tolist()
         self.motion = int(motion[-1])
@@ -565,6 +566,15 @@ class Interpreter:
             self.blocks.append(Block(idx, self._nrows(), 0, EVENT_G92, False, self.scale,
                                      False, self.offset_t, axes_set=tuple(axis_words)))
 
+    def _add_motion(self, block: Block) -> None:
+        """Append a motion block; after a canned cycle the drill axis is at the retract level,
+        not at the last point (the hole bottom), so the block records where it starts."""
+        if self.after_cycle:
+            block.start = tuple(self.pos)
+        self.after_cycle = (block.cycle is not None and block.count > 0) or (
+            self.after_cycle and block.count == 0)
+        self.blocks.append(block)
+
     def _new_offset(self) -> None:
         self.offset_t = tuple(self.offset)
 
@@ -613,7 +623,7 @@ class Interpreter:
             rows = p0[None, :] + f * (p1 - p0)[None, :]
             rows[-1] = p1
             self._emit(rows.ravel().tolist(), pieces, KIND_PIECE, ln, KIND_FEED)
-        self.blocks.append(Block(idx, first, pieces, EVENT_MOTION, self.incremental, self.scale,
+        self._add_motion(Block(idx, first, pieces, EVENT_MOTION, self.incremental, self.scale,
                                  g53, self.offset_t, replace=pieces > 1,
                                  inverse_time=self.feed_mode == FEED_INVERSE_TIME,
                                  feed=self.feed))
@@ -693,7 +703,7 @@ class Interpreter:
             f = np.arange(1, count + 1, dtype=np.float64) / count
             rows = arcs.arc_points(p0, p1, (i, j), center, angle, f)
             self._emit(rows.ravel().tolist(), count, KIND_ARC_CHORD, ln, KIND_ARC_CHORD)
-        self.blocks.append(Block(idx, first, count, EVENT_MOTION, self.incremental, s, False,
+        self._add_motion(Block(idx, first, count, EVENT_MOTION, self.incremental, s, False,
                                  self.offset_t, replace=self.opt.arcs == "linearize", arc=info,
                                  inverse_time=inv, feed=self.feed))
         self.pos = t
@@ -766,6 +776,6 @@ class Interpreter:
             self._emit(rows, reps, KIND_HOLE, ln, KIND_HOLE)
         info = CycleInfo(d, self.cycle_r, self.cycle_z, self.retract_to_r,
                          abs(retract - r_level) < 1e-12, reps, starts_il)
-        self.blocks.append(Block(idx, first, reps, EVENT_MOTION, self.incremental, s, False,
+        self._add_motion(Block(idx, first, reps, EVENT_MOTION, self.incremental, s, False,
                                  self.offset_t, cycle=info, feed=self.feed))
         self.pos = pos

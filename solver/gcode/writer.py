@@ -97,6 +97,9 @@ class Writer:
         return DECIMALS_INCH if b.scale != 1.0 else DECIMALS_MM
 
     def _prev(self, b: Block) -> np.ndarray:
+        """Nominal position before block `b` (mm / deg)."""
+        if b.start is not None:
+            return np.asarray(b.start, dtype=np.float64)
         return self.d.positions[b.first - 1] if b.first > 0 else self.d.start
 
     def _tokens(self, b: Block) -> tuple[str, list[Word]]:
@@ -168,7 +171,7 @@ class Writer:
         """A run the vectorized writer declined: each of its lines as its own block."""
         for r in range(b.count):
             one = Block(b.index + r, b.first + r, 1, b.event, b.incremental, b.scale, False,
-                        b.offset)
+                        b.offset, start=b.start if r == 0 else None)
             if not self._unchanged(one, rows[r:r + 1]):
                 self._in_place(one, rows[r])
 

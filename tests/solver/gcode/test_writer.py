@@ -263,3 +263,46 @@ def test_write_result_lists_passed_through_lines() -> None:
     out = p.write(np.full(p.positions.shape, 0.01), None)
     assert out.text == "G0 X0.0100 Y0.0100 Z0.0100\nG1 X#1 F1\nG0 X2\n"
     assert [x.line for x in out.passthrough] == [2, 3]
+
+
+def _mixed_program(rng: np.random.Generator) -> str:
+    """Random G0/G1, arcs (helical, all planes), G90/G91, G92, canned cycles with L repeats."""
+    lines = ["G21" if rng.random() < 0.5 else "G20", "F100"]
+    for _ in range(int(rng.integers(1, 30))):
+        r = rng.random()
+        if r < 0.3:
+            axes = rng.choice(list("XYZBC"), int(rng.integers(1, 4)), replace=False)
+            words = " ".join(f"{a}{rng.uniform(-50, 50):.3f}" for a in axes)
+            lines.append(f"{rng.choice(['G0', 'G1', ''])} {words}".strip())
+        elif r < 0.4:
+            lines.append(str(rng.choice(["G90", "G91"])))
+        elif r < 0.55:
+            i, j = rng.uniform(-5, 5, 2)
+            helix = "" if rng.random() < 0.3 else f" Z{rng.uniform(-1, 1):.3f}"
+            lines.append(f"{rng.choice(['G2', 'G3'])} I{i:.3f} J{j:.3f}{helix}")
+        elif r < 0.65:
+            lines.append(f"G{rng.choice([17, 18, 19])}")
+        elif r < 0.75:
+            lines.append(f"G92 X{rng.uniform(-5, 5):.2f}")
+        elif r < 0.8:
+            lines.append("G92.1")
+        else:
+            reps = f" L{rng.integers(1, 4)}" if rng.random() < 0.5 else ""
+            lines.append(f"G81 X{rng.uniform(-5, 5):.3f} R{rng.uniform(1, 2):.3f} "
+                         f"Z{rng.uniform(-2, 0):.3f}{reps}")
+            lines.append("G80")
+    return "\n".join(lines) + "\n"
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 2**31), st.sampled_from(["linearize", "keep"]), st.booleans())
+def test_mixed_programs_move_by_the_corrections(seed: int, arcs: str, pieces: bool) -> None:
+    rng = np.random.default_rng(seed)
+    text = _mixed_program(rng)
+    try:
+        p = read_program(text, XYZBC, ReadOptions(arcs=arcs, max_segment=3.0 if pieces else None))
+    except GcodeError:
+        return  # e.g. a random arc in a plane whose start makes the radius check fail
+    corr = rng.uniform(-0.05, 0.05, size=p.positions.shape)
+    corr[:, 3:] = 0.0  # canned cycles take no rotary corrections
+    _assert_moved_by(p, corr, p.write(corr, None).text, XYZBC)
