@@ -174,8 +174,8 @@ class OperationSpec(ProcessSpec):
     )
 
 
-PerAxis = dict[AxisLetter, Annotated[float, Field(allow_inf_nan=False, ge=0, le=1e6)]]
-Weights = dict[AxisLetter, Annotated[float, Field(allow_inf_nan=False, gt=0, le=1e9)]]
+PerAxis = dict[AxisLetter, Annotated[float, Field(allow_inf_nan=False, ge=0, le=1000)]]
+Weights = dict[AxisLetter, Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=1e6)]]
 
 
 class Options(Strict):
@@ -198,7 +198,9 @@ class Options(Strict):
     max_correction: PerAxis | None = Field(
         default=None, description="per axis, mm / deg (default 1 mm, 5 mrad)"
     )
-    characteristic_length: FiniteFloat = Field(default=100.0, ge=1e-3, le=1e6, description="mm")
+    characteristic_length: FiniteFloat = Field(
+        default=100.0, ge=1, le=10_000, description="mm: default weight of rotary axes per rad"
+    )
     tol_linear: FiniteFloat = Field(default=1e-6, ge=1e-12, le=1, description="mm")
     tol_angular: FiniteFloat = Field(default=1e-9, ge=1e-15, le=1, description="rad")
     ratio_threshold: FiniteFloat = Field(default=20.0, gt=0, le=1e12)
@@ -323,7 +325,7 @@ class Sweep(Strict):
     axis: AxisLetter
     start: Coordinate
     stop: Coordinate
-    steps: int = Field(ge=1, le=100_000)
+    steps: int = Field(ge=1, le=2000)
     fixed: AxisValues = Field(default_factory=dict, description="axes left out are 0")
 
 
@@ -351,7 +353,7 @@ class CompensabilityRequest(Strict):
     operation: ProcessSpec = Field(default_factory=ProcessSpec)
     options: Options | None = None
     positions: list[AxisValues] | None = Field(
-        default=None, max_length=1_000_000, description="give `positions` or `sweep`"
+        default=None, max_length=100_000, description="give `positions` or `sweep`"
     )
     sweep: Sweep | None = None
 

@@ -81,6 +81,7 @@ def live_server() -> Iterator[str]:
     """A real uvicorn server with `service.main:app` on 127.0.0.1 and a free port."""
     port = free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("VECOMP_")}
+    env["VECOMP_COMPUTE_TIME_LIMIT"] = "60"
     proc = subprocess.Popen(
         [sys.executable, "-m", "uvicorn", "service.main:app",
          "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],

@@ -22,7 +22,9 @@ from service.settings import Settings
 CHECKS = [not_a_server_error, response_schema_conformance, status_code_conformance]
 EXAMPLES = int(os.environ.get("VECOMP_CONTRACT_EXAMPLES", "25"))
 
-app = create_app(Settings(_env_file=None, api_keys=()))  # type: ignore[call-arg]
+# a modest compute-time limit: a pathological input ends as a failing 503, not a hung run
+LIMIT = 60.0
+app = create_app(Settings(_env_file=None, api_keys=(), compute_time_limit=LIMIT))  # type: ignore[call-arg]
 asgi_schema = schemathesis.openapi.from_asgi("/openapi.json", app)
 
 HYPOTHESIS = settings(
