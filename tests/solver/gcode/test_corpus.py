@@ -69,9 +69,24 @@ def _read(path: Path, arcs: str) -> Program | None:
 
 
 @cache
+def _closing_percent_as_m2(text: str) -> str:
+    """vecomp reads a lone closing `%` (no opening one) as the end of the program, as the
+    CAMotics files that use it intend; rs274 rejects it, so give rs274 the same program with
+    that line as M2 (line count unchanged)."""
+    lines = text.split("\n")
+    stripped = [ln.strip() for ln in lines]
+    if "%" not in stripped:
+        return text
+    first = stripped.index("%")
+    if not any(ln and not ln.startswith(("(", ";")) for ln in stripped[:first]):
+        return text  # a leading % opens the program: rs274 accepts that form
+    lines[first] = lines[first].replace("%", "M2", 1)
+    return "\n".join(lines)
+
+
 def _oracle(path: Path) -> tuple[Rs274Run, str]:
     """rs274 on the program; a program rs274 rejects only for lacking M2 / % gets one."""
-    text = without_tcp(read_text(path))
+    text = _closing_percent_as_m2(without_tcp(read_text(path)))
     run = run_rs274(text)
     if not run.ok and "no percent sign or program end" in run.error:
         return run_rs274(text + "\nM2\n"), "\nM2\n"
@@ -153,7 +168,7 @@ def test_b_compensated_program_runs_and_moves_by_the_corrections(path: Path, arc
     if (prog.kind == KIND_HOLE).any():
         corr[:, 3:] = 0.0  # canned cycles refuse rotary corrections (no rotary words there)
     result = prog.write(corr, None)
-    run = run_rs274(result.text + suffix)
+    run = run_rs274(_closing_percent_as_m2(result.text) + suffix)
     assert run.ok, run.error
     _compare(prog, prog.positions + corr, run, without_tcp(read_text(path)),
              _tolerance(run, True))
