@@ -108,3 +108,18 @@ def test_bad_parameters_raise_options_error() -> None:
         solve(p, rank_tol=0.0)
     with pytest.raises(OptionsError):
         solve(p, window=0)
+
+
+def test_singular_point_with_binding_bounds_is_constrained() -> None:
+    rng = np.random.default_rng(4)
+    p = random_points(rng, 20, 3, 5)
+    A = p.A.copy()
+    A[:, 1, :] = 0.0  # every point at the pole
+    loose = solve(_with(p, A=A))
+    assert np.all(loose.status == 1)
+    # Bounds far below what rows 0 and 2 need: the residual exceeds the least-squares one.
+    lim = np.full((20, 5), 1e-4)
+    tight = solve(_with(p, A=A, lower=-lim, upper=lim))
+    assert np.all(tight.status == 2)
+    worse = np.sum(tight.residual**2, axis=1) > np.sum(loose.residual**2, axis=1)
+    assert np.all(worse)
