@@ -205,7 +205,7 @@ class Options(Strict):
     tol_angular: FiniteFloat = Field(default=1e-9, ge=1e-15, le=1, description="rad")
     ratio_threshold: FiniteFloat = Field(default=20.0, gt=0, le=1e12)
     max_segment: FiniteFloat | None = Field(
-        default=None, ge=0.1, le=1e6, description="mm; split longer moves"
+        default=None, ge=1, le=1e6, description="mm; split longer moves"
     )
 
 
