@@ -216,5 +216,14 @@ def test_live_server_answers_every_operation(live_server: str) -> None:
         assert r.status_code == 200 and len(r.json()["twists"]) == 3
         r = http.post("/v1/compensability", json={"positions": POINTS[:1]})
         assert r.status_code == 200
+        sample = api.sample_programs()["five_axis_demo.nc"]
+        r = http.post(
+            "/v1/compensate",
+            files={"program": ("five_axis_demo.nc", sample.encode(), "text/plain")},
+            data={"machine": "demo-wCBXbZYt"},
+            headers={"Accept": "text/plain"},
+        )
+        assert r.status_code == 200 and r.text.startswith("(VECOMP-COMPENSATED")
+        assert int(r.headers["X-Vecomp-Points"]) > 0
         r = http.post("/v1/compensate", content=b"x", headers={"content-type": "text/csv"})
         assert r.status_code == 415 and r.headers["content-type"] == "application/problem+json"
