@@ -46,7 +46,7 @@ def operation(spec: schemas.ProcessSpec) -> api.Operation:
     return api.Operation(
         process=spec.process,
         lines=(int(lines[0]), int(lines[1])) if lines is not None else None,
-        cone_axis=tuple(spec.cone_axis) if spec.cone_axis is not None else None,  # type: ignore[arg-type]
+        cone_axis=spec.cone_axis,
         relevant=tuple(spec.relevant) if spec.relevant is not None else None,
         feed_frame=spec.feed_frame,
     )

@@ -61,15 +61,11 @@ REQUEST_BODY: dict[str, Any] = {
 }
 
 
-def _invalid(errors: list[dict[str, Any]]) -> RequestValidationError:
-    return RequestValidationError(errors)
-
-
 def _parse_json(raw: bytes | str, where: tuple[str, ...]) -> Any:
     try:
         return json.loads(raw)
     except (ValueError, RecursionError) as exc:
-        raise _invalid(
+        raise RequestValidationError(
             [{"type": "json_invalid", "loc": where, "msg": f"JSON decode error: {exc}"}]
         ) from exc
 
@@ -124,7 +120,9 @@ async def compensate_body(request: Request, settings: SettingsDep) -> Compensate
     elif media == "multipart/form-data":
         data = await _form_data(request, settings)
     elif media is None and not body:
-        raise _invalid([{"type": "missing", "loc": ("body",), "msg": "Field required"}])
+        raise RequestValidationError(
+            [{"type": "missing", "loc": ("body",), "msg": "Field required"}]
+        )
     else:
         raise UnsupportedMediaTypeError(
             "POST /v1/compensate accepts application/json or multipart/form-data, "
@@ -134,7 +132,7 @@ async def compensate_body(request: Request, settings: SettingsDep) -> Compensate
         return CompensateRequest.model_validate(data)
     except ValidationError as exc:
         errors = [{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]
-        raise _invalid(errors) from exc
+        raise RequestValidationError(errors) from exc
 
 
 def wants_text(accept: str | None) -> bool:
