@@ -219,6 +219,14 @@ def compensate_points(
     # Newton) method, contracting by about |delta| ~ 1e-4 per step, and it keeps a pole a pole:
     # at B = 0 a Jacobian re-evaluated at B + dB would trade a tiny EAV for a huge C motion.
     A = to_feature_frame(R, _chunked_jacobian(k, q0)) * relevant[:, :, None]
+    if strategy == "optimized" and settings.direction_constraints and settings.idle_axes != "free":
+        # An axis the program never moves (a clamped rotary axis in 3+2 work) gets no motion
+        # at all: any correction would be new motion, and holding one constant offset would
+        # couple the whole program into one problem.
+        still = np.all(q0 == q0[:1], axis=0) if n_pts else np.zeros(q0.shape[1], dtype=bool)
+        A[:, :, still] = 0.0
+        lower[:, still] = 0.0
+        upper[:, still] = 0.0
     # a program without motion has nothing to solve (and the LP layer wants a toolpath)
     for iterations in range(1, MAX_ITERATIONS + 1 if n_pts else 1):
         b = (np.einsum("nij,nj->ni", A, delta) - residual_f) * relevant
@@ -244,9 +252,14 @@ def compensate_points(
         delta = new_delta
         residual, _ = _chunked_twist(k, q0, q0 + delta)
         residual_f = to_feature_frame(R, residual)
-        converged = np.abs(residual_f) <= tol
-        # uncompensable points converge too (their relaxed optimum moves with the linearization)
-        if step < 1e-10 or bool(np.all(converged | ~relevant)):
+        cancelled = np.all((np.abs(residual_f) <= tol) | ~relevant, axis=1)
+        if strategy == "optimized":
+            # done when every point is cancelled on the nonlinear model or known uncompensable;
+            # the relaxed optimum of an uncompensable point need not be unique (a face of the
+            # LP), so a step criterion would chase an interior-point solver's choice of vertex
+            if bool(np.all(cancelled | (status != lp.problem.STATUS_COMPENSATED))):
+                break
+        elif step < 1e-10:
             break
 
     cancelled = np.all((np.abs(residual_f) <= tol) | ~relevant, axis=1)
