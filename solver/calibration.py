@@ -88,8 +88,9 @@ class Calibration:
         return loc_zero and comp_zero
 
     def digest(self) -> str:
-        """A stable hash of the calibration as given (sha256 of canonical JSON, 16 hex digits)."""
-        text = json.dumps(self.source, sort_keys=True, separators=(",", ":"))
+        """A stable hash of the calibration (sha256 of canonical JSON, 16 hex digits): names in
+        canonical form, numbers as floats, so `400` and `400.0` or `X0C` and `EX0C` agree."""
+        text = json.dumps(_canonical(self.source), sort_keys=True, separators=(",", ":"))
         return "sha256:" + hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def component_errors(self, axis: str, q: Array) -> tuple[Array, Array]:
@@ -101,6 +102,18 @@ class Calibration:
             out[:, comp.direction] += v
             outside |= o
         return out, outside
+
+
+def _canonical(value: Any) -> Any:
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, int | float):
+        return float(value)
+    if isinstance(value, Mapping):
+        return {str(k): _canonical(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_canonical(v) for v in value]
+    return value
 
 
 def valid_names(axes: Sequence[str]) -> list[str]:

@@ -177,3 +177,12 @@ def test_any_topology_text_parses_or_raises_machine_error(text: str) -> None:
     except MachineError:
         return
     assert 1 <= len(topo.axes) <= 6
+
+
+def test_calibration_digest_ignores_spelling() -> None:
+    table_a = {"positions": [-1, 1], "values": [0, 0]}
+    table_b = {"positions": [-1.0, 1], "values": [0.0, 0]}
+    a = machine_from_dict(_with_errors({"EX0C": 1, "EZX": table_a}))
+    b = machine_from_dict(_with_errors({"x0c": 1.0, "ZX": table_b}))
+    c = machine_from_dict(_with_errors({"EX0C": 0.5}))
+    assert a.calibration.digest() == b.calibration.digest() != c.calibration.digest()
