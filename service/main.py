@@ -6,7 +6,7 @@ from fastapi import FastAPI
 
 from service import openapi, problems
 from service.limits import BodyLimitMiddleware
-from service.routes import analysis, catalog, compensate, meta
+from service.routes import analysis, catalog, compensate, meta, report
 from service.schemas import Options
 from service.settings import Settings, get_settings
 from solver import __version__
@@ -25,7 +25,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     problems.install(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
-    for module in (compensate, analysis, catalog, meta):
+    for module in (compensate, report, analysis, catalog, meta):
         app.include_router(module.router)
     openapi.install(app)
     return app

@@ -228,6 +228,21 @@ def cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from service import convert, schemas
+    from service.settings import Settings
+    from solver.demo import report_html
+
+    settings = Settings()
+    program = _read_text(args.program, "program")
+    machine = _machine(args.machine, settings)
+    operations = _operations(args.operations)
+    data = _read_json(args.options, "options") if args.options else {}
+    opts = convert.options(_validate(schemas.Options, data, "options"), settings)
+    _write_text(args.output, report_html(program, machine, operations, opts))
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     if importlib.util.find_spec("solver.demo") is None:
         print(
@@ -293,6 +308,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("samples", help="list the bundled sample programs, or print one")
     p.add_argument("name", nargs="?", help="print this sample program to stdout")
     p.set_defaults(func=cmd_samples)
+
+    r = sub.add_parser("report", help="HTML report: regular against optimized on a program")
+    r.add_argument("program", help="G-code file, or - for stdin")
+    r.add_argument("--machine", "-m", required=True, help="machine JSON file or bundled name")
+    r.add_argument("--operations", help="JSON file: a list of operations")
+    r.add_argument("--options", help="JSON file: compensation options")
+    r.add_argument("-o", "--output", default="-", help="output HTML file (default - : stdout)")
+    r.set_defaults(func=cmd_report)
 
     d = sub.add_parser("demo", help="run the demonstration (figures and reports)")
     d.add_argument("-o", "--output", default="demo-output", help="output directory")
