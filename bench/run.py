@@ -270,19 +270,21 @@ def _env() -> dict[str, str]:
     return env
 
 
-def _wait4(proc: subprocess.Popen[bytes], timeout: float) -> tuple[int, int, bool]:
-    """Wait for proc (killing it after timeout); returns (status, peak RSS bytes, timed out)."""
+def _wait4(proc: subprocess.Popen[bytes], timeout: float) -> tuple[int, int, bool, float]:
+    """Wait for proc (killing it after timeout); returns (status, peak RSS bytes, timed out,
+    CPU seconds of the child)."""
     deadline = time.monotonic() + timeout
     while True:
         pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
         if pid:
             proc.returncode = os.waitstatus_to_exitcode(status)
-            return proc.returncode, int(usage.ru_maxrss) * 1024, False
+            cpu = usage.ru_utime + usage.ru_stime
+            return proc.returncode, int(usage.ru_maxrss) * 1024, False, cpu
         if time.monotonic() > deadline:
             os.killpg(proc.pid, signal.SIGKILL)
             _, status, usage = os.wait4(proc.pid, 0)
             proc.returncode = -9
-            return -9, int(usage.ru_maxrss) * 1024, True
+            return -9, int(usage.ru_maxrss) * 1024, True, usage.ru_utime + usage.ru_stime
         time.sleep(0.02)
 
 
@@ -292,7 +294,7 @@ def _run_json(cmd: Sequence[str], timeout: float) -> Run:
         proc = subprocess.Popen(
             list(cmd), stdout=out, stderr=err, env=_env(), cwd=ROOT, start_new_session=True
         )
-        code, peak, timed_out = _wait4(proc, timeout)
+        code, peak, timed_out, _cpu = _wait4(proc, timeout)
         out.seek(0)
         err.seek(0)
         stdout, stderr = out.read().decode(), err.read().decode()
@@ -315,7 +317,7 @@ def _run_cli(program: Path, output: Path, timeout: float) -> Run:
             cmd, stdout=subprocess.DEVNULL, stderr=err, env=_env(), cwd=ROOT,
             start_new_session=True,
         )  # fmt: skip
-        code, peak, timed_out = _wait4(proc, timeout)
+        code, peak, timed_out, cpu = _wait4(proc, timeout)
         seconds = time.perf_counter() - t
         err.seek(0)
         stderr = err.read().decode()
@@ -324,7 +326,7 @@ def _run_cli(program: Path, output: Path, timeout: float) -> Run:
     if code != 0:
         tail = stderr.strip().splitlines()[-1:] or [f"exit status {code}"]
         return Run(None, peak, error=tail[0][:200])
-    return Run(seconds, peak)
+    return Run(seconds, peak, {"cpu_seconds": cpu})
 
 
 class Server:
@@ -355,6 +357,11 @@ class Server:
                     raise RuntimeError("uvicorn did not start within 60 s") from None
                 time.sleep(0.1)
 
+    def cpu_seconds(self) -> float:
+        """CPU time (user + system) the server process has used so far."""
+        fields = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
     def peak_rss(self) -> int | None:
         try:
             for line in Path(f"/proc/{self.proc.pid}/status").read_text().splitlines():
@@ -377,7 +384,9 @@ class Server:
 
 def _run_http(server: Server, program: Path, output: Path, machine: dict[str, Any],
               timeout: float) -> Run:  # fmt: skip
+    """One request; CPU time = the server's + this client's (encoding, decoding, file I/O)."""
     t = time.perf_counter()
+    c_client, c_server = time.process_time(), server.cpu_seconds()
     body = json.dumps(
         {"program": program.read_text(), "machine": machine, "strategy": "optimized",
          "options": {"include_points": False}}
@@ -394,7 +403,8 @@ def _run_http(server: Server, program: Path, output: Path, machine: dict[str, An
     except (TimeoutError, urllib.error.URLError) as exc:
         return Run(None, server.peak_rss(), error=f"timeout or connection error: {exc}")
     output.write_text(data["program"])
-    return Run(time.perf_counter() - t, server.peak_rss())
+    cpu = time.process_time() - c_client + server.cpu_seconds() - c_server
+    return Run(time.perf_counter() - t, server.peak_rss(), {"cpu_seconds": cpu})
 
 
 # ------------------------------------------------------------------------- report
@@ -408,6 +418,11 @@ def _fmt_mb(v: int | None) -> str:
 
 def _median(runs: list[Run]) -> float | None:
     ok = [r.seconds for r in runs if r.seconds is not None]
+    return statistics.median(ok) if ok and len(ok) == len(runs) else None
+
+
+def _median_cpu(runs: list[Run]) -> float | None:
+    ok = [r.info["cpu_seconds"] for r in runs if r.seconds is not None and "cpu_seconds" in r.info]
     return statistics.median(ok) if ok and len(ok) == len(runs) else None
 
 
@@ -572,7 +587,7 @@ def _report(args: argparse.Namespace, sizes: list[int], results: dict[str, dict[
                      ph_other if ph else None]  # fmt: skip
             status = _fmt_s(med) if med is not None else next(
                 (r.error or "?" for r in runs if r.seconds is None), "-")
-            cpus = [r.info["cpu_seconds"] for r in good if "cpu_seconds" in r.info]
+            cpus = [r.info["cpu_seconds"] for r in runs if "cpu_seconds" in r.info]
             cpu = _fmt_s(statistics.median(cpus)) if cpus else "-"
             _say(f"| {path} | {n:,d} | {len(runs)} | {status} | {cpu} | {rate} | "
                  f"{_fmt_mb(_peak(runs))} | " + " | ".join(_fmt_s(c) for c in cells) + " |")
@@ -641,40 +656,43 @@ def _targets(sizes: list[int], results: dict[str, dict[int, list[Run]]],
                  else f"{big:,d} lines: {last[-1].error if last else '-'}")  # fmt: skip
         rows.append(("1e6 lines in process <= 10 s", shown, False if slow else None))
     http = results.get("http", {})
-    overheads = []
-    for n in sizes:
-        a, h = _median(inproc.get(n, [])), _median(http.get(n, []))
-        if a and h:
-            overheads.append((n, h / a - 1.0))
-    if overheads:
-        n, ov = overheads[-1]
-        rows.append((f"HTTP overhead <= 25 % (at {n:,d} lines)", f"{100 * ov:+.0f} %",
-                     ov <= TARGET_HTTP_OVERHEAD))  # fmt: skip
-    else:
-        rows.append(("HTTP overhead <= 25 %", "not measured", None))
+    for label, med in (("wall", _median), ("CPU", _median_cpu)):
+        overheads = []
+        for n in sizes:
+            a, h = med(inproc.get(n, [])), med(http.get(n, []))
+            if a and h:
+                overheads.append((n, h / a - 1.0))
+        if overheads:
+            n, ov = overheads[-1]
+            rows.append((f"HTTP overhead <= 25 % ({label}, {n:,d} lines)", f"{100 * ov:+.0f} %",
+                         ov <= TARGET_HTTP_OVERHEAD))  # fmt: skip
+        else:
+            rows.append((f"HTTP overhead <= 25 % ({label})", "not measured", None))
     peaks = [(n, _peak(rs)) for bs in results.values() for n, rs in bs.items()]
     peaks_ok = [(n, p) for n, p in peaks if p is not None]
     if peaks_ok:
         n, p = max(peaks_ok, key=lambda x: x[1])
         rows.append((f"peak RSS <= 1.5 GB (largest: {n:,d} lines)", f"{p / 1e9:.2f} GB",
                      p <= TARGET_PEAK_BYTES))  # fmt: skip
-    scal = []
-    for a, b in itertools.pairwise(sizes):
-        ta, tb = _median(inproc.get(a, [])), _median(inproc.get(b, []))
-        if ta and tb:
-            scal.append((a, b, (tb / ta) / (b / a)))
-    if scal:
-        worst = max(scal, key=lambda x: x[2])
-        rows.append((f"10x lines <= 11x time ({worst[0]:,d} -> {worst[1]:,d})",
-                     f"{10 * worst[2]:.1f}x per 10x", 10 * worst[2] <= TARGET_SCALING))
-    else:
-        rows.append(("10x lines <= 11x time", "not measured", None))
+    for label, med in (("wall", _median), ("CPU", _median_cpu)):
+        scal = []
+        for a, b in itertools.pairwise(sizes):
+            ta, tb = med(inproc.get(a, [])), med(inproc.get(b, []))
+            if ta and tb:
+                scal.append((a, b, (tb / ta) / (b / a)))
+        if scal:
+            worst = max(scal, key=lambda x: x[2])
+            rows.append((f"10x lines <= 11x time ({label}, {worst[0]:,d} -> {worst[1]:,d})",
+                         f"{10 * worst[2]:.1f}x per 10x", 10 * worst[2] <= TARGET_SCALING))
+        else:
+            rows.append((f"10x lines <= 11x time ({label})", "not measured", None))
     rows.append(("cvxpy per point / optimized >= 100x",
                  "not measured" if ratio_naive is None else f"{ratio_naive:,.1f}x",
                  None if ratio_naive is None else ratio_naive >= TARGET_NAIVE_RATIO))
     _say(f"\ntargets of issue 5 (drilling: {drilling}):")
     for name, value, ok in rows:
-        _say(f"  {verdict(ok)}  {name:48s} {value}")
+        _say(f"  {verdict(ok)}  {name:56s} {value}")
+    _say("  (wall-time verdicts hold on an idle machine; the CPU ones also under load)")
 
 
 if __name__ == "__main__":
