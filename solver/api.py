@@ -15,6 +15,7 @@ import numpy as np
 
 from solver import __version__
 from solver.calibration import CalibrationLimits
+from solver.commanded import known_positions
 from solver.compensation import CAUSE_NAMES, Outcome, compensate_points, make_settings
 from solver.errors import OptionsError
 from solver.gcode import ReadOptions, make_provenance, read_program
@@ -245,7 +246,10 @@ def compensate_program(
     processes, index = assign_processes(
         prog.line, _line_count(program), operations, [(d.line, d.params) for d in prog.directives]
     )
-    outcome = compensate_points(machine, prog.positions, processes, index, strategy, settings)
+    known = known_positions(program, machine.axis_names, prog.line)
+    outcome = compensate_points(
+        machine, prog.positions, processes, index, strategy, settings, known
+    )
     if progress:
         progress(0.8)
     provenance = (

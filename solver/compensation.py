@@ -25,8 +25,12 @@ CHUNK = 65536  # points per kinematics batch: bounds the (N, 4, 4) temporaries
 MAX_ITERATIONS = 8
 RANK_RCOND = 1e-10
 
-CAUSE_NONE, CAUSE_SINGULAR, CAUSE_CONSTRAINED = 0, 1, 2
-CAUSE_NAMES = {CAUSE_SINGULAR: "singular", CAUSE_CONSTRAINED: "constrained"}
+CAUSE_NONE, CAUSE_SINGULAR, CAUSE_CONSTRAINED, CAUSE_UNKNOWN = 0, 1, 2, 3
+CAUSE_NAMES = {
+    CAUSE_SINGULAR: "singular",
+    CAUSE_CONSTRAINED: "constrained",
+    CAUSE_UNKNOWN: "unknown_position",
+}
 
 
 @dataclass(frozen=True)
@@ -187,8 +191,13 @@ def compensate_points(
     index: Array,
     strategy: str = "optimized",
     settings: Settings | None = None,
+    known: Array | None = None,
 ) -> Outcome:
-    """Compensate N points: commands (N, n) mm / deg; point k uses processes[index[k]]."""
+    """Compensate N points: commands (N, n) mm / deg; point k uses processes[index[k]].
+
+    `known` (N, n) bool: where the program has given the axis a position; a point with an axis
+    not yet commanded is not compensated (its position is a guess) and flagged uncompensable.
+    """
     if strategy not in ("optimized", "regular"):
         raise OptionsError(f"strategy must be 'optimized' or 'regular', got {strategy!r}")
     settings = settings or make_settings(machine)
@@ -210,6 +219,10 @@ def compensate_points(
 
     # points already within tolerance keep exactly zero correction: no rounding noise is written
     quiet = np.all((np.abs(error_f) <= tol) | ~relevant, axis=1)
+    unknown = np.zeros(n_pts, dtype=bool) if known is None else ~np.all(known, axis=1)
+    quiet |= unknown
+    lower[unknown] = 0.0
+    upper[unknown] = 0.0
     delta = np.zeros_like(q0)
     residual, residual_f = error, error_f
     status = np.zeros(n_pts, dtype=np.int8)
@@ -219,6 +232,7 @@ def compensate_points(
     # Newton) method, contracting by about |delta| ~ 1e-4 per step, and it keeps a pole a pole:
     # at B = 0 a Jacobian re-evaluated at B + dB would trade a tiny EAV for a huge C motion.
     A = to_feature_frame(R, _chunked_jacobian(k, q0)) * relevant[:, :, None]
+    A[unknown] = 0.0
     if strategy == "optimized" and settings.direction_constraints and settings.idle_axes != "free":
         # An axis the program never moves (a clamped rotary axis in 3+2 work) gets no motion
         # at all: any correction would be new motion, and holding one constant offset would
@@ -246,6 +260,7 @@ def compensate_points(
                 b = np.einsum("nij,nj->ni", A, delta) - residual_f
                 b[quiet] = 0.0
             new_delta = _least_squares(A, b, scale, settings.weights)
+            new_delta[unknown] = 0.0
             rank_full = _full_rank(A, scale, settings.weights)
             status = np.where(rank_full, 0, 1).astype(np.int8)
         step = np.max(np.abs(new_delta - delta) * settings.weights) if n_pts else 0.0
@@ -257,7 +272,7 @@ def compensate_points(
             # done when every point is cancelled on the nonlinear model or known uncompensable;
             # the relaxed optimum of an uncompensable point need not be unique (a face of the
             # LP), so a step criterion would chase an interior-point solver's choice of vertex
-            if bool(np.all(cancelled | (status != lp.problem.STATUS_COMPENSATED))):
+            if bool(np.all(cancelled | unknown | (status != lp.problem.STATUS_COMPENSATED))):
                 break
         elif step < 1e-10:
             break
@@ -267,6 +282,7 @@ def compensate_points(
         cancelled, CAUSE_NONE, np.where(status == lp.problem.STATUS_SINGULAR, CAUSE_SINGULAR,
                                         CAUSE_CONSTRAINED)
     ).astype(np.int8)  # fmt: skip
+    cause[unknown] = CAUSE_UNKNOWN
     correction = k.to_commands(delta)
     ratio_lin, ratio_ang = ratios(
         machine, delta, error_f, relevant, settings.tol_linear, settings.tol_angular

@@ -1,0 +1,93 @@
+"""The public core API end to end: programs in, programs and reports out."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from solver import api
+from solver.commanded import first_commanded_lines
+from solver.errors import OptionsError, ProcessError
+
+PROGRAM = """G21 G90
+G0 Z50
+G92 X0
+G0 X100 Y200 B20 C30
+(VECOMP PROCESS=face_milling)
+G1 Z-5 F500
+G1 X110 Y195 B21 C31
+G1 X120 Y190 B22 C32
+M30
+"""
+
+
+@pytest.fixture
+def machine() -> api.Machine:
+    return api.load_machine(api.bundled_machines()["demo-wCBXbZYt"])
+
+
+def test_first_commanded_lines_ignore_offset_lines() -> None:
+    first = first_commanded_lines(PROGRAM, ("X", "Y", "Z", "B", "C"))
+    assert first == {"Z": 2, "X": 4, "Y": 4, "B": 4, "C": 4}
+
+
+def test_points_before_every_axis_is_known_are_left_alone(machine: api.Machine) -> None:
+    opts = api.CompensateOptions(provenance=False, idle_axes="free")
+    out = api.compensate_program(PROGRAM, machine, options=opts)
+    lines = out.program.split("\n")
+    assert lines[1] == "G0 Z50"  # no X/Y/B/C word invented for axes the program never set
+    first = out.points[0]
+    assert first.line == 2 and first.cause == "unknown_position"
+    assert all(v == 0.0 for v in first.correction.values())
+    assert "uncompensable" in first.flags
+    # once every axis is known the relevant error is cancelled
+    assert out.points[-1].cause is None
+    assert out.summary.points == len(out.points) == 5
+
+
+def test_written_words_are_nominal_plus_correction(machine: api.Machine) -> None:
+    out = api.compensate_program(PROGRAM, machine, options=api.CompensateOptions(provenance=False))
+    text_lines = out.program.split("\n")
+    for p in out.points[1:]:
+        words = dict(re.findall(r"([XYZBC])(-?[0-9.]+)", text_lines[p.line - 1]))
+        for axis, value in words.items():
+            expected = p.axes[axis] + p.correction[axis]
+            assert abs(float(value) - expected) <= 0.5e-4 + 1e-12, (p.line, axis)
+
+
+def test_operations_override_directives_and_are_validated(machine: api.Machine) -> None:
+    ops = [api.Operation(process="drilling", lines=(6, 8))]
+    out = api.compensate_program(PROGRAM, machine, operations=ops)
+    assert [p.process for p in out.points] == ["all", "all", "drilling", "drilling", "drilling"]
+    with pytest.raises(ProcessError, match="outside"):
+        api.compensate_program(PROGRAM, machine, operations=[api.Operation(lines=(5, 99))])
+    with pytest.raises(ProcessError, match="overlaps"):
+        api.compensate_program(PROGRAM, machine, operations=[
+            api.Operation(lines=(1, 5)), api.Operation(lines=(5, 6))])
+    with pytest.raises(OptionsError, match="strategy"):
+        api.compensate_program(PROGRAM, machine, strategy="best")
+
+
+def test_volumetric_error_matches_kinematics(machine: api.Machine) -> None:
+    from solver.kinematics import Kinematics
+
+    pts = np.array([[100.0, 200.0, -100.0, 20.0, 30.0], [0.0, 0.0, 0.0, 0.0, 0.0]])
+    twist, jac = api.volumetric_error(machine, pts)
+    k = Kinematics(machine)
+    t2, _ = k.error_twist(k.to_internal(pts))
+    np.testing.assert_array_equal(twist, t2)
+    assert jac.shape == (2, 6, 5) and np.all(jac[1, 3] == 0.0)
+    with pytest.raises(OptionsError, match="non-finite"):
+        api.volumetric_error(machine, [[np.nan, 0, 0, 0, 0]])
+    with pytest.raises(OptionsError, match="shape"):
+        api.volumetric_error(machine, [[0, 0, 0]])
+
+
+def test_process_catalog_lists_table_1() -> None:
+    cat = {p["name"]: p for p in api.process_catalog()}
+    assert cat["face_milling"]["relevant"] == ["EZV", "EAV", "EBV"]
+    assert cat["flank_milling"]["relevant"] == ["EZV", "EBV", "ECV"]
+    F = np.array(cat["drilling"]["filtration"])
+    assert F.shape == (5, 6) and np.all(F.sum(axis=1) == 1) and F[:, 5].sum() == 0
