@@ -247,8 +247,9 @@ def compensate_program(
         prog.line, _line_count(program), operations, [(d.line, d.params) for d in prog.directives]
     )
     known = known_positions(program, machine.axis_names, prog.line)
+    step = None if progress is None else (lambda f: progress(0.1 + 0.7 * f))
     outcome = compensate_points(
-        machine, prog.positions, processes, index, strategy, settings, known
+        machine, prog.positions, processes, index, strategy, settings, known, step
     )
     if progress:
         progress(0.8)

@@ -9,7 +9,7 @@ current commands, so the 1-norm being minimized is that of the whole correction,
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -192,11 +192,13 @@ def compensate_points(
     strategy: str = "optimized",
     settings: Settings | None = None,
     known: Array | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> Outcome:
     """Compensate N points: commands (N, n) mm / deg; point k uses processes[index[k]].
 
     `known` (N, n) bool: where the program has given the axis a position; a point with an axis
     not yet commanded is not compensated (its position is a guess) and flagged uncompensable.
+    `progress(fraction)` is called after each step (a service uses it to stop at a deadline).
     """
     if strategy not in ("optimized", "regular"):
         raise OptionsError(f"strategy must be 'optimized' or 'regular', got {strategy!r}")
@@ -265,6 +267,8 @@ def compensate_points(
             status = np.where(rank_full, 0, 1).astype(np.int8)
         step = np.max(np.abs(new_delta - delta) * settings.weights) if n_pts else 0.0
         delta = new_delta
+        if progress:
+            progress(iterations / (iterations + 1))
         residual, _ = _chunked_twist(k, q0, q0 + delta)
         residual_f = to_feature_frame(R, residual)
         cancelled = np.all((np.abs(residual_f) <= tol) | ~relevant, axis=1)
