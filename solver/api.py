@@ -18,7 +18,7 @@ from solver.calibration import CalibrationLimits
 from solver.commanded import known_positions
 from solver.compensation import CAUSE_NAMES, Outcome, compensate_points, make_settings
 from solver.errors import OptionsError
-from solver.gcode import ReadOptions, make_provenance, read_program
+from solver.gcode import KIND_HOLE, ReadOptions, make_provenance, read_program
 from solver.kinematics import Kinematics
 from solver.machine import Machine, machine_from_dict
 from solver.operations import Operation, assign_processes
@@ -220,6 +220,18 @@ def point_results(
     return out
 
 
+def _cycle_frozen(machine: Machine, kind: Array) -> Array:
+    """(N, n) rotary corrections held at 0 on canned-cycle holes and on the point before each
+    cycle: a cycle line cannot carry rotary words, so the rotary correction in force when the
+    cycle starts must be the holes' one."""
+    hole = kind == KIND_HOLE
+    before = np.zeros_like(hole)
+    before[:-1] = hole[1:] & ~hole[:-1]
+    rotary = np.array([a.rotary for a in machine.axis_list()])
+    out: Array = (hole | before)[:, None] & rotary[None, :]
+    return out
+
+
 def compensate_program(
     program: str,
     machine: Machine,
@@ -249,8 +261,9 @@ def compensate_program(
     known = known_positions(program, machine.axis_names, prog.line)
     step = None if progress is None else (lambda f: progress(0.1 + 0.7 * f))
     outcome = compensate_points(
-        machine, prog.positions, processes, index, strategy, settings, known, step
-    )
+        machine, prog.positions, processes, index, strategy, settings, known, step,
+        _cycle_frozen(machine, prog.kind),
+    )  # fmt: skip
     if progress:
         progress(0.8)
     provenance = (

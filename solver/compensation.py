@@ -193,11 +193,14 @@ def compensate_points(
     settings: Settings | None = None,
     known: Array | None = None,
     progress: Callable[[float], None] | None = None,
+    frozen: Array | None = None,
 ) -> Outcome:
     """Compensate N points: commands (N, n) mm / deg; point k uses processes[index[k]].
 
     `known` (N, n) bool: where the program has given the axis a position; a point with an axis
     not yet commanded is not compensated (its position is a guess) and flagged uncompensable.
+    `frozen` (N, n) bool: corrections that must stay exactly 0 (e.g. rotary axes at canned-cycle
+    holes, whose lines cannot carry rotary words).
     `progress(fraction)` is called after each step (a service uses it to stop at a deadline).
     """
     if strategy not in ("optimized", "regular"):
@@ -225,6 +228,9 @@ def compensate_points(
     quiet |= unknown
     lower[unknown] = 0.0
     upper[unknown] = 0.0
+    fixed = np.zeros_like(lower, dtype=bool) if frozen is None else np.asarray(frozen, dtype=bool)
+    lower[fixed] = 0.0
+    upper[fixed] = 0.0
     delta = np.zeros_like(q0)
     residual, residual_f = error, error_f
     status = np.zeros(n_pts, dtype=np.int8)
@@ -235,6 +241,8 @@ def compensate_points(
     # at B = 0 a Jacobian re-evaluated at B + dB would trade a tiny EAV for a huge C motion.
     A = to_feature_frame(R, _chunked_jacobian(k, q0)) * relevant[:, :, None]
     A[unknown] = 0.0
+    # a zero column keeps a frozen axis out of every basis of the fast path
+    A *= ~fixed[:, None, :]
     if strategy == "optimized" and settings.direction_constraints and settings.idle_axes != "free":
         # An axis the program never moves (a clamped rotary axis in 3+2 work) gets no motion
         # at all: any correction would be new motion, and holding one constant offset would
@@ -258,7 +266,7 @@ def compensate_points(
         else:
             # the seed's regular compensation: Gauss-Newton, Jacobian at the current commands
             if iterations > 1:
-                A = to_feature_frame(R, _chunked_jacobian(k, q0 + delta))
+                A = to_feature_frame(R, _chunked_jacobian(k, q0 + delta)) * ~fixed[:, None, :]
                 b = np.einsum("nij,nj->ni", A, delta) - residual_f
                 b[quiet] = 0.0
             new_delta = _least_squares(A, b, scale, settings.weights)

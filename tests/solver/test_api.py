@@ -91,3 +91,38 @@ def test_process_catalog_lists_table_1() -> None:
     assert cat["flank_milling"]["relevant"] == ["EZV", "EBV", "ECV"]
     F = np.array(cat["drilling"]["filtration"])
     assert F.shape == (5, 6) and np.all(F.sum(axis=1) == 1) and F[:, 5].sum() == 0
+
+
+CYCLE_PROGRAM = """G21 G90 G94
+G0 X0 Y0 Z50 B0 C0
+G0 X50 Y50 Z20 B30 C90
+(VECOMP PROCESS=drilling)
+G98 G81 X50 Y50 Z-15 R2 F150
+X60 Y50
+X70 Y55
+G80
+G0 Z50
+G1 X80 B31 C91 F500
+M2
+"""
+
+
+@pytest.mark.parametrize("strategy", ["optimized", "regular"])
+def test_tilted_drilling_cycles_are_written_and_run(machine: api.Machine, strategy: str) -> None:
+    """Cycle lines cannot carry rotary words: holes keep the rotary correction in force (0),
+    their linear corrections are written, and the result runs through rs274 with each hole at
+    nominal + correction."""
+    from tests.solver.gcode.rs274 import run_rs274
+
+    out = api.compensate_program(CYCLE_PROGRAM, machine, strategy,
+                                 options=api.CompensateOptions(provenance=False))
+    holes = [p for p in out.points if p.line in (5, 6, 7)]
+    assert len(holes) == 3
+    for p in holes:
+        assert p.correction["B"] == 0.0 and p.correction["C"] == 0.0
+        assert abs(p.correction["X"]) > 1e-3  # the hole position is corrected
+    run = run_rs274(out.program)
+    assert run.ok, run.error
+    for p in holes:
+        target = np.array([p.axes[a] + p.correction[a] for a in ("X", "Y")])
+        assert np.any(np.all(np.abs(run.points[:, :2] - target) < 1e-4 + 0.5e-4, axis=1))
