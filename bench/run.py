@@ -441,9 +441,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="inprocess (include_points=false), points (include_points=true), "
                         "cli, http")  # fmt: skip
     parser.add_argument("--repeats", type=int, default=3, help="runs per size and path")
-    parser.add_argument("--max-repeat-seconds", type=float, default=120.0,
+    parser.add_argument("--max-repeat-seconds", type=float, default=60.0,
                         help="no further repeats once a run took longer than this")
-    parser.add_argument("--timeout", type=float, default=900.0, help="seconds per run")
+    parser.add_argument("--timeout", type=float, default=600.0, help="seconds per run")
     parser.add_argument("--naive-sample", type=int, default=200,
                         help="points of the cvxpy-per-point sample")
     parser.add_argument("--no-ratios", action="store_true")
@@ -517,10 +517,13 @@ def _bench(args: argparse.Namespace, sizes: list[int], work: Path) -> int:
     results: dict[str, dict[int, list[Run]]] = {p: {} for p in args.paths}
     programs = {n: write_program(n, work / f"bench-{n}-{drilling}.nc", drilling) for n in sizes}
 
+    too_slow: list[int] = []  # sizes at which a run timed out or failed: larger ones are skipped
     for path in args.paths:
         stopped = False
         for n in sizes:
-            if stopped:
+            if stopped or (too_slow and n >= min(too_slow)):
+                _say(f"  {path:9s} {n:>9,d} lines  skipped (a smaller or equal size timed out "
+                     f"or failed)")  # fmt: skip
                 break
             runs: list[Run] = []
             server = Server() if path == "http" else None
@@ -543,6 +546,7 @@ def _bench(args: argparse.Namespace, sizes: list[int], work: Path) -> int:
                     _say(f"  {path:9s} {n:>9,d} lines  run {rep + 1}: {label}")
                     if run.seconds is None:
                         stopped = True
+                        too_slow.append(n)
                         break
                     if run.seconds > args.max_repeat_seconds:
                         break
