@@ -220,15 +220,26 @@ def point_results(
     return out
 
 
-def _cycle_frozen(machine: Machine, kind: Array) -> Array:
-    """(N, n) rotary corrections held at 0 on canned-cycle holes and on the point before each
-    cycle: a cycle line cannot carry rotary words, so the rotary correction in force when the
-    cycle starts must be the holes' one."""
+def _cycle_rotary(machine: Machine, kind: Array, first: Outcome) -> Array | None:
+    """(N, n) imposed corrections (NaN = free): on the holes of each canned cycle and on the
+    point before it, the rotary axes keep the correction that `first` (a solve without this
+    condition) gives that point before the cycle. A cycle line cannot carry rotary words, so the
+    rotary correction in force when the cycle starts is the holes' one; the holes stand at the
+    rotary position of that point, where the orientation error is the same for a
+    position-independent calibration (and nearly so otherwise). None when there is no cycle."""
     hole = kind == KIND_HOLE
-    before = np.zeros_like(hole)
-    before[:-1] = hole[1:] & ~hole[:-1]
+    if not hole.any():
+        return None
     rotary = np.array([a.rotary for a in machine.axis_list()])
-    out: Array = (hole | before)[:, None] & rotary[None, :]
+    out = np.full(first.correction.shape, np.nan)
+    starts = np.flatnonzero(hole & ~np.concatenate([[False], hole[:-1]]))
+    for start in starts.tolist():
+        end = start
+        while end < len(hole) and hole[end]:
+            end += 1
+        before = int(max(start - 1, 0))
+        value = first.correction[before] if start > 0 else np.zeros(len(rotary))
+        out[before:end, rotary] = value[rotary]
     return out
 
 
@@ -261,9 +272,13 @@ def compensate_program(
     known = known_positions(program, machine.axis_names, prog.line)
     step = None if progress is None else (lambda f: progress(0.1 + 0.7 * f))
     outcome = compensate_points(
-        machine, prog.positions, processes, index, strategy, settings, known, step,
-        _cycle_frozen(machine, prog.kind),
-    )  # fmt: skip
+        machine, prog.positions, processes, index, strategy, settings, known, step
+    )
+    fixed = _cycle_rotary(machine, prog.kind, outcome)
+    if fixed is not None:
+        outcome = compensate_points(
+            machine, prog.positions, processes, index, strategy, settings, known, step, fixed
+        )
     if progress:
         progress(0.8)
     provenance = (

@@ -193,14 +193,14 @@ def compensate_points(
     settings: Settings | None = None,
     known: Array | None = None,
     progress: Callable[[float], None] | None = None,
-    frozen: Array | None = None,
+    fixed: Array | None = None,
 ) -> Outcome:
     """Compensate N points: commands (N, n) mm / deg; point k uses processes[index[k]].
 
     `known` (N, n) bool: where the program has given the axis a position; a point with an axis
     not yet commanded is not compensated (its position is a guess) and flagged uncompensable.
-    `frozen` (N, n) bool: corrections that must stay exactly 0 (e.g. rotary axes at canned-cycle
-    holes, whose lines cannot carry rotary words).
+    `fixed` (N, n) mm / deg, NaN where free: corrections imposed on the solution (e.g. the
+    rotary axes at canned-cycle holes, whose lines cannot carry rotary words).
     `progress(fraction)` is called after each step (a service uses it to stop at a deadline).
     """
     if strategy not in ("optimized", "regular"):
@@ -228,11 +228,20 @@ def compensate_points(
     quiet |= unknown
     lower[unknown] = 0.0
     upper[unknown] = 0.0
-    fixed = np.zeros_like(lower, dtype=bool) if frozen is None else np.asarray(frozen, dtype=bool)
-    lower[fixed] = 0.0
-    upper[fixed] = 0.0
-    delta = np.zeros_like(q0)
+    # Imposed corrections V are taken out of the unknowns: delta = delta_free + V, the LP sees
+    # zero columns and zero-width bounds there, and nominal + V so its direction rules act on
+    # the commands that will be written.
+    imposed = np.full_like(q0, np.nan) if fixed is None else np.asarray(fixed, dtype=float)
+    is_fixed = np.isfinite(imposed)
+    imposed = np.where(is_fixed, imposed, 0.0) * machine.to_internal()
+    imposed[unknown] = 0.0
+    lower[is_fixed] = 0.0
+    upper[is_fixed] = 0.0
+    delta = np.zeros_like(q0)  # the free part; the correction is delta + imposed
     residual, residual_f = error, error_f
+    if np.any(imposed):
+        residual, _ = _chunked_twist(k, q0, q0 + imposed)
+        residual_f = to_feature_frame(R, residual)
     status = np.zeros(n_pts, dtype=np.int8)
     reversal_held = np.zeros(n_pts, dtype=bool)
     iterations = 0
@@ -241,8 +250,8 @@ def compensate_points(
     # at B = 0 a Jacobian re-evaluated at B + dB would trade a tiny EAV for a huge C motion.
     A = to_feature_frame(R, _chunked_jacobian(k, q0)) * relevant[:, :, None]
     A[unknown] = 0.0
-    # a zero column keeps a frozen axis out of every basis of the fast path
-    A *= ~fixed[:, None, :]
+    # a zero column keeps an imposed axis out of every basis of the fast path
+    A *= ~is_fixed[:, None, :]
     if strategy == "optimized" and settings.direction_constraints and settings.idle_axes != "free":
         # An axis the program never moves (a clamped rotary axis in 3+2 work) gets no motion
         # at all: any correction would be new motion, and holding one constant offset would
@@ -257,7 +266,7 @@ def compensate_points(
         b[quiet] = 0.0
         if strategy == "optimized":
             problem = lp.CompensationLP(
-                A, b, scale, tol, settings.weights, lower, upper, q0,
+                A, b, scale, tol, settings.weights, lower, upper, q0 + imposed,
                 settings.direction_constraints, settings.idle_axes,
             )  # fmt: skip
             sol = lp.solve(problem, backend=settings.backend)
@@ -266,7 +275,8 @@ def compensate_points(
         else:
             # the seed's regular compensation: Gauss-Newton, Jacobian at the current commands
             if iterations > 1:
-                A = to_feature_frame(R, _chunked_jacobian(k, q0 + delta)) * ~fixed[:, None, :]
+                A = to_feature_frame(R, _chunked_jacobian(k, q0 + delta + imposed))
+                A *= ~is_fixed[:, None, :]
                 b = np.einsum("nij,nj->ni", A, delta) - residual_f
                 b[quiet] = 0.0
             new_delta = _least_squares(A, b, scale, settings.weights)
@@ -277,7 +287,7 @@ def compensate_points(
         delta = new_delta
         if progress:
             progress(iterations / (iterations + 1))
-        residual, _ = _chunked_twist(k, q0, q0 + delta)
+        residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
         residual_f = to_feature_frame(R, residual)
         cancelled = np.all((np.abs(residual_f) <= tol) | ~relevant, axis=1)
         if strategy == "optimized":
@@ -295,6 +305,7 @@ def compensate_points(
                                         CAUSE_CONSTRAINED)
     ).astype(np.int8)  # fmt: skip
     cause[unknown] = CAUSE_UNKNOWN
+    delta = delta + imposed
     correction = k.to_commands(delta)
     ratio_lin, ratio_ang = ratios(
         machine, delta, error_f, relevant, settings.tol_linear, settings.tol_angular

@@ -109,17 +109,19 @@ M2
 
 @pytest.mark.parametrize("strategy", ["optimized", "regular"])
 def test_tilted_drilling_cycles_are_written_and_run(machine: api.Machine, strategy: str) -> None:
-    """Cycle lines cannot carry rotary words: holes keep the rotary correction in force (0),
-    their linear corrections are written, and the result runs through rs274 with each hole at
-    nominal + correction."""
+    """Cycle lines cannot carry rotary words: holes keep the rotary correction in force when the
+    cycle starts, their linear corrections are written, and the result runs through rs274 with
+    each hole at nominal + correction."""
     from tests.solver.gcode.rs274 import run_rs274
 
     out = api.compensate_program(CYCLE_PROGRAM, machine, strategy,
                                  options=api.CompensateOptions(provenance=False))
     holes = [p for p in out.points if p.line in (5, 6, 7)]
-    assert len(holes) == 3
+    before = next(p for p in out.points if p.line == 3)
+    assert len(holes) == 3 and abs(before.correction["C"]) > 1e-4
     for p in holes:
-        assert p.correction["B"] == 0.0 and p.correction["C"] == 0.0
+        assert p.correction["B"] == before.correction["B"]
+        assert p.correction["C"] == before.correction["C"]
         assert abs(p.correction["X"]) > 1e-3  # the hole position is corrected
     run = run_rs274(out.program)
     assert run.ok, run.error
