@@ -208,3 +208,17 @@ def test_no_points_is_not_an_error(strategy: str) -> None:
     m = machine_from_dict(demo_dict())
     out = compensate_points(m, np.zeros((0, 5)), [FACE], np.zeros(0, int), strategy)
     assert out.correction.shape == (0, 5) and out.iterations == 0
+
+
+def test_axes_that_never_move_get_no_correction_unless_free() -> None:
+    """3+2 work: B and C clamped for the whole program stay exactly where programmed."""
+    m = machine_from_dict(demo_dict())
+    cmd = _path(50)
+    cmd[:, 3] = 25.0
+    cmd[:, 4] = 40.0
+    held = compensate_points(m, cmd, [FACE], np.zeros(50, int), "optimized")
+    assert np.all(held.correction[:, 3:] == 0.0)
+    free = compensate_points(m, cmd, [FACE], np.zeros(50, int), "optimized",
+                             make_settings(m, idle_axes="free"))
+    assert np.max(np.abs(free.correction[:, 3:])) > 1e-6
+    assert not free.flags["uncompensable"].any()
