@@ -5,6 +5,7 @@ Run: .venv/bin/python -m bench.core_speed -n 100000
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 from collections.abc import Callable
 
@@ -46,14 +47,9 @@ def main() -> None:
                         ("drilling", {})]:
         proc = make_process(name, **extra)
         s = make_settings(m, direction_constraints=False)
-        out = None
-
-        def run() -> None:
-            nonlocal out
-            out = compensate_points(m, cmd, [proc], idx, "optimized", s)
-
+        run = functools.partial(compensate_points, m, cmd, [proc], idx, "optimized", s)
         t = best(run)
-        assert out is not None
+        out = run()
         res = np.abs(out.residual_f) * out.relevant
         ok = out.cause == 0
         print(f"optimized {name:14s}{args.n / t:12,.0f} points/s, {out.iterations} iterations,"
