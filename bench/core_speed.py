@@ -43,9 +43,13 @@ def main() -> None:
     print(f"body Jacobian        {args.n / t_j:12,.0f} points/s")
     print(f"twist + Jacobian     {args.n / (t_tw + t_j):12,.0f} points/s")
     idx = np.zeros(args.n, dtype=np.int64)
-    for name, extra in [("face_milling", {}), ("flank_milling", {"cone_axis": [0, -0.5, 0.866]}),
-                        ("drilling", {})]:
-        proc = make_process(name, **extra)
+    processes = [
+        make_process("face_milling"),
+        make_process("flank_milling", cone_axis=[0, -0.5, 0.866]),
+        make_process("drilling"),
+    ]
+    for proc in processes:
+        name = proc.name
         s = make_settings(m, direction_constraints=False)
         run = functools.partial(compensate_points, m, cmd, [proc], idx, "optimized", s)
         t = best(run)
