@@ -265,9 +265,12 @@ def compensate_points(
         b = (np.einsum("nij,nj->ni", A, delta) - residual_f) * relevant
         b[quiet] = 0.0
         if strategy == "optimized":
+            # rows that no point's process keeps are zero everywhere: leave them out, so the
+            # fast path sees m <= n systems (face milling: 3 rows, not 6 with 3 zero)
+            rows = np.flatnonzero(np.any(relevant, axis=0)) if n_pts else np.arange(6)
             problem = lp.CompensationLP(
-                A, b, scale, tol, settings.weights, lower, upper, q0 + imposed,
-                settings.direction_constraints, settings.idle_axes,
+                A[:, rows], b[:, rows], scale[rows], tol[rows], settings.weights, lower, upper,
+                q0 + imposed, settings.direction_constraints, settings.idle_axes,
             )  # fmt: skip
             sol = lp.solve(problem, backend=settings.backend)
             new_delta = sol.delta
