@@ -19,7 +19,9 @@ from solver.commanded import known_positions
 from solver.compensation import CAUSE_NAMES, Outcome, compensate_points, make_settings
 from solver.errors import OptionsError
 from solver.gcode import KIND_HOLE, ReadOptions, make_provenance, read_program
+from solver.gcode.program import ARC_MODES
 from solver.kinematics import Kinematics
+from solver.lp.problem import IDLE_POLICIES
 from solver.machine import Machine, machine_from_dict
 from solver.operations import Operation, assign_processes
 from solver.relevance import (
@@ -33,10 +35,11 @@ from solver.result import FLAG_NAMES, PointResult, Summary
 from solver.transforms import Array
 
 STRATEGIES = ("optimized", "regular")
-IDLE_POLICIES = ("monotone", "hold", "free")
-ARC_MODES = ("linearize", "keep", "reject")
 
 __all__ = [
+    "ARC_MODES",
+    "IDLE_POLICIES",
+    "STRATEGIES",
     "CompensabilityResult",
     "CompensateOptions",
     "Machine",
