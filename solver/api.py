@@ -229,7 +229,8 @@ def _cycle_rotary(machine: Machine, kind: Array, first: Outcome) -> Array | None
     condition) gives that point before the cycle. A cycle line cannot carry rotary words, so the
     rotary correction in force when the cycle starts is the holes' one; the holes stand at the
     rotary position of that point, where the orientation error is the same for a
-    position-independent calibration (and nearly so otherwise). None when there is no cycle."""
+    position-independent calibration (and nearly so otherwise). None when there is no cycle or
+    `first` already satisfies the condition."""
     hole = kind == KIND_HOLE
     if not hole.any():
         return None
@@ -243,6 +244,9 @@ def _cycle_rotary(machine: Machine, kind: Array, first: Outcome) -> Array | None
         before = int(max(start - 1, 0))
         value = first.correction[before] if start > 0 else np.zeros(len(rotary))
         out[before:end, rotary] = value[rotary]
+    imposed = np.isfinite(out)
+    if np.array_equal(out[imposed], first.correction[imposed]):
+        return None  # the first solve already keeps them: no second solve needed
     return out
 
 
