@@ -155,11 +155,13 @@ def _frames(
     special = [i for i, p in enumerate(processes) if p.cone_axis is not None or p.feed_frame]
     if not special:
         return R
-    T = np.concatenate([k.nominal_pose(q[s : s + CHUNK]) for s in range(0, n_pts, CHUNK)])
+    poses = [k.nominal_poses(q[s : s + CHUNK]) for s in range(0, n_pts, CHUNK)]
+    rotations = np.concatenate([p.rotation_matrices() for p in poses])
+    tips = np.concatenate([p.translations() for p in poses])
     for i in special:
         sel = np.flatnonzero(index == i)
         if sel.size:
-            R[sel] = feature_frames(processes[i], T[sel, :3, :3], T[sel, :3, 3])
+            R[sel] = feature_frames(processes[i], rotations[sel], tips[sel])
     return R
 
 

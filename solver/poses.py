@@ -128,9 +128,6 @@ class Poses:
             [self.R[0, a] * vv[0] + self.R[1, a] * vv[1] + self.R[2, a] * vv[2] for a in range(3)]
         )
 
-    def copy(self) -> Poses:
-        return Poses(self.R.copy(), self.t.copy())
-
 
 def rotation_vector_soa(R: Array) -> Array:
     """Rotation vectors (3, N) of rotations R (3, 3, N); see transforms.rotation_vector."""

@@ -54,14 +54,6 @@ def rotation_xyz(abc: Array) -> Array:
     )
 
 
-def error_transform(e: Array) -> Array:
-    """E(x, y, z, a, b, c) = Trans(x, y, z) R(a, b, c) for e of shape (..., 6) (mm, rad)."""
-    e = np.asarray(e, dtype=float)
-    out = rotation_xyz(e[..., 3:6])
-    out[..., :3, 3] = e[..., :3]
-    return out
-
-
 def inverse(T: Array) -> Array:
     """Inverse of rigid transforms (..., 4, 4), using R^T rather than a general inverse."""
     R = T[..., :3, :3]
@@ -115,29 +107,3 @@ def _rotation_vector_near_pi(R: Array, theta: Array, w: Array) -> Array:
 def twist_from_transform(T: Array) -> Array:
     """Error twist of small transforms (..., 4, 4): [translation, rotation vector] (mm, rad)."""
     return np.concatenate([T[..., :3, 3], rotation_vector(T[..., :3, :3])], axis=-1)
-
-
-def skew(v: Array) -> Array:
-    """[v]x for v of shape (..., 3) -> (..., 3, 3)."""
-    out = np.zeros((*v.shape[:-1], 3, 3))
-    out[..., 0, 1] = -v[..., 2]
-    out[..., 0, 2] = v[..., 1]
-    out[..., 1, 0] = v[..., 2]
-    out[..., 1, 2] = -v[..., 0]
-    out[..., 2, 0] = -v[..., 1]
-    out[..., 2, 1] = v[..., 0]
-    return out
-
-
-def adjoint_inverse_apply(T: Array, xi: Array) -> Array:
-    """Ad(T^-1) xi: the twist xi (..., 6) given in the frame before T, expressed in T's frame.
-
-    For T = (R, p): Ad(T^-1)[v; w] = [R^T (v - p x w); R^T w].
-    """
-    R = T[..., :3, :3]
-    p = T[..., :3, 3]
-    v, w = xi[..., :3], xi[..., 3:]
-    v2 = v - np.cross(p, w)
-    return np.concatenate(
-        [np.einsum("...ji,...j->...i", R, v2), np.einsum("...ji,...j->...i", R, w)], axis=-1
-    )
