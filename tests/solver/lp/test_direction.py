@@ -7,7 +7,7 @@ import pytest
 
 from solver.errors import OptionsError
 from solver.lp import solve
-from solver.lp.direction import step_rules, violations
+from solver.lp.direction import DIR_TOL, StepRules, step_rules, violations, window_feasible
 from solver.lp.fastpath import fast_path
 from tests.solver.lp.oracles import reversals
 from tests.solver.lp.paths import reversing_path
@@ -168,3 +168,167 @@ def test_a_bad_thread_setting_is_an_error_of_the_solve(monkeypatch: pytest.Monke
         solve(p)
     monkeypatch.setenv("VECOMP_LP_THREADS", "2")
     np.testing.assert_array_equal(solve(p).delta, solve(p, threads=1).delta)
+
+
+# --- window_feasible: the vectorized scan against the point loop and an LP ------------------
+
+
+def _feasible_loop(
+    rules: StepRules, lower: np.ndarray, upper: np.ndarray, delta: np.ndarray, a: int, b: int
+) -> bool:
+    """The former point-by-point implementation of window_feasible, kept as a reference."""
+    N, n = delta.shape
+
+    def step(k: int, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        sign, const, hold = rules.sign[k], rules.const[k], rules.hold[k]
+        dmin = np.where(hold, 0.0, np.where(sign > 0, -const, -np.inf))
+        dmax = np.where(hold, 0.0, np.where(sign < 0, -const, np.inf))
+        return lo + dmin, hi + dmax
+
+    lo = np.full(n, -np.inf)
+    hi = np.full(n, np.inf)
+    if a > 0:
+        lo, hi = step(a - 1, delta[a - 1], delta[a - 1])
+    for k in range(a, b):
+        lo = np.maximum(lo, lower[k])
+        hi = np.minimum(hi, upper[k])
+        if np.any(lo > hi + DIR_TOL):
+            return False
+        if k + 1 < N:
+            lo, hi = step(k, lo, hi)
+    if b < N:
+        return bool(np.all((delta[b] >= lo - DIR_TOL) & (delta[b] <= hi + DIR_TOL)))
+    return True
+
+
+def _feasible_lp(
+    rules: StepRules, lower: np.ndarray, upper: np.ndarray, delta: np.ndarray, a: int, b: int
+) -> bool:
+    """Feasibility LP of the window written out row by row: delta[a:b] free within the bounds,
+    the frozen neighbours a - 1 and b fixed, each step's rule a row (scipy's HiGHS)."""
+    from scipy.optimize import linprog
+
+    N, n = delta.shape
+    p0, p1 = max(a - 1, 0), min(b + 1, N)  # points a - 1 .. b that exist
+    nv = (p1 - p0) * n
+    lb = np.empty((p1 - p0, n))
+    ub = np.empty((p1 - p0, n))
+    for p in range(p0, p1):
+        frozen = p < a or p >= b
+        lb[p - p0] = delta[p] if frozen else lower[p]
+        ub[p - p0] = delta[p] if frozen else upper[p]
+    rows, rhs, eq_rows = [], [], []
+    for k in range(p0, p1 - 1):
+        for i in range(n):
+            r = np.zeros(nv)
+            r[(k + 1 - p0) * n + i], r[(k - p0) * n + i] = 1.0, -1.0  # r @ x = d
+            if rules.hold[k, i]:
+                eq_rows.append(r)
+            elif rules.sign[k, i] > 0:  # const + d >= 0
+                rows.append(-r)
+                rhs.append(rules.const[k, i])
+            elif rules.sign[k, i] < 0:  # const + d <= 0
+                rows.append(r)
+                rhs.append(-rules.const[k, i])
+    res = linprog(
+        np.zeros(nv),
+        A_ub=np.array(rows) if rows else None,
+        b_ub=np.array(rhs) if rows else None,
+        A_eq=np.array(eq_rows) if eq_rows else None,
+        b_eq=np.zeros(len(eq_rows)) if eq_rows else None,
+        bounds=np.column_stack([lb.reshape(-1), ub.reshape(-1)]),
+        method="highs",
+    )
+    assert res.status in (0, 2), res.message
+    return bool(res.status == 0)
+
+
+def _dyadic(rng: np.random.Generator, shape: tuple[int, ...], scale: int) -> np.ndarray:
+    """Multiples of 1/64 up to scale/64: every sum of a few hundred of them is exact, so the
+    scan and the loop must agree bit for bit, exact ties (lo == hi, a neighbour exactly on the
+    edge of its interval) included, and every infeasibility is by >= 1/64 >> DIR_TOL."""
+    return rng.integers(-scale, scale + 1, size=shape) / 64.0
+
+
+def _random_window_case(
+    rng: np.random.Generator,
+) -> tuple[StepRules, np.ndarray, np.ndarray, np.ndarray, int, int]:
+    N = int(rng.integers(1, 40))
+    n = int(rng.integers(1, 4))
+    steps = _dyadic(rng, (max(N - 1, 0), n), 6)
+    steps[rng.random(steps.shape) < 0.3] = 0.0  # idle steps: monotone / hold / free policies
+    nominal = np.concatenate([np.zeros((1, n)), np.cumsum(steps, axis=0)])
+    policy = str(rng.choice(["monotone", "hold", "free"]))
+    hold_steps = rng.random(steps.shape) < 0.1 if rng.random() < 0.3 else None
+    rules = step_rules(nominal, policy, enabled=rng.random() < 0.9, hold_steps=hold_steps)
+    lower = -np.abs(_dyadic(rng, (N, n), 12))
+    upper = np.abs(_dyadic(rng, (N, n), 12))
+    pinned = rng.random((N, n)) < 0.1  # lower == upper: a fixed correction
+    upper[pinned] = lower[pinned]
+    lower[rng.random((N, n)) < 0.1] = -np.inf
+    upper[rng.random((N, n)) < 0.1] = np.inf
+    delta = _dyadic(rng, (N, n), 12)
+    # windows at the start, at the end, the whole path, single points (K >= 1, as the driver's)
+    a = int(rng.choice([0, rng.integers(0, N)]))
+    b = int(rng.choice([N, a + 1, rng.integers(a + 1, N + 1)]))
+    return rules, lower, upper, delta, a, b
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_window_feasible_matches_the_point_loop(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    outcomes = set()
+    for _ in range(1500):
+        case = _random_window_case(rng)
+        got = window_feasible(*case)
+        assert got == _feasible_loop(*case), case
+        outcomes.add((got, case[4] == 0, case[5] == case[1].shape[0], case[5] - case[4] == 1))
+    assert len(outcomes) >= 12  # both answers, at the path's ends and inside, K = 1 and not
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_window_feasible_matches_a_feasibility_lp(seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    answers = []
+    for _ in range(250):
+        case = _random_window_case(rng)
+        got = window_feasible(*case)
+        assert got == _feasible_lp(*case), case
+        answers.append(got)
+    assert 0.2 < np.mean(answers) < 0.8
+
+
+def test_window_feasible_on_long_windows() -> None:
+    # 700-point windows (log2 K = 10 scan passes) with the frozen neighbours both present
+    rng = np.random.default_rng(7)
+    N, n = 900, 5
+    steps = rng.normal(size=(N - 1, n)) * 0.01
+    steps[:, 2] = 0.0  # an axis that never moves: held
+    steps[300:420, 1] = 0.0  # an idle stretch: monotone creep
+    nominal = np.cumsum(np.concatenate([np.zeros((1, n)), steps]), axis=0)
+    rules = step_rules(nominal, "monotone")
+    lower, upper = np.full((N, n), -0.05), np.full((N, n), 0.05)
+    delta = rng.uniform(-0.05, 0.05, (N, n))
+    delta[:, 2] = 0.01
+    answers = set()
+    for a, b in [(100, 800), (0, 700), (200, 900), (0, 900), (450, 451)]:
+        for shift in (0.0, 0.2, -0.2):
+            low = lower + shift
+            got = window_feasible(rules, low, upper, delta, a, b)
+            assert got == _feasible_loop(rules, low, upper, delta, a, b), (a, b, shift)
+            answers.add(got)
+    assert answers == {True, False}
+
+
+def test_window_feasible_tolerance() -> None:
+    # one axis, one moving step up (d >= -1): an empty interval or a reversal at the frozen
+    # neighbour within DIR_TOL passes, one beyond it does not
+    rules = step_rules(np.array([[0.0], [1.0], [2.0]]), "monotone")
+    lower, upper = np.full((3, 1), -1.0), np.full((3, 1), 1.0)
+    for eps, ok in [(0.5 * DIR_TOL, True), (2 * DIR_TOL, False)]:
+        # from delta[0] = 2 + eps point 1 needs >= 1 + eps, above its upper bound 1
+        delta = np.array([[2.0 + eps], [0.0], [0.0]])
+        assert window_feasible(rules, lower, upper, delta, 1, 2) == ok
+        # point 1 >= -1 reaches >= -2 at point 2, frozen eps below that
+        delta = np.array([[-1.0], [0.0], [-2.0 - eps]])
+        assert window_feasible(rules, lower, upper, delta, 1, 2) == ok
