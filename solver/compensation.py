@@ -273,7 +273,16 @@ def compensate_points(
     # rows that no point's process keeps are zero everywhere: the LP leaves them out
     rows = np.flatnonzero(np.any(relevant, axis=0)) if n_pts else np.arange(6)
     every = rows.size == 6  # no copies of the (N, 6, n) arrays then
+    factor = None
+    A_lp = A
     if strategy == "optimized" and n_pts:
+        # A stays the nominal Jacobian over the iterations: the fast path's rank decisions and
+        # reduced rows are computed once and reused by every step
+        A_lp = A if every else A[:, rows]  # one copy of the LP rows for every step
+        factor = lp.fastpath.factorize(
+            A_lp, scale[rows], settings.weights,
+            sigma_floor=1.0 / settings.ratio_threshold,
+        )  # fmt: skip
         # Settle the linearization point first with the cheap per-point optimum (no bound
         # blocks, no direction repair): the first constrained solve then accounts for the
         # nonlinear remainder at every point the constraints leave alone, and the next one
@@ -281,10 +290,7 @@ def compensate_points(
         for _ in range(PRE_ITERATIONS):
             b = (np.einsum("nij,nj->ni", A, delta) - residual_f) * relevant
             b[quiet] = 0.0
-            free = lp.fastpath.fast_path(
-                A if every else A[:, rows], b if every else b[:, rows], scale[rows],
-                settings.weights, sigma_floor=1.0 / settings.ratio_threshold,
-            ).delta  # fmt: skip
+            free = lp.fastpath.solve_factored(factor, b if every else b[:, rows]).delta
             delta = np.clip(free, lower, upper)
             del free
             residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
@@ -295,7 +301,7 @@ def compensate_points(
         b[quiet] = 0.0
         if strategy == "optimized":
             problem = lp.CompensationLP(
-                A if every else A[:, rows], b if every else b[:, rows], scale[rows], tol[rows],
+                A_lp, b if every else b[:, rows], scale[rows], tol[rows],
                 settings.weights, lower, upper, q0 + imposed if is_fixed.any() else q0,
                 settings.direction_constraints, settings.idle_axes, hold_steps,
             )  # fmt: skip
@@ -310,7 +316,7 @@ def compensate_points(
             # size in weighted correction is flagged singular and left, never forced
             sol = lp.solve(
                 problem, backend=settings.backend, sigma_floor=1.0 / settings.ratio_threshold,
-                keep=keep,
+                keep=keep, factor=factor,
             )  # fmt: skip
             new_delta = sol.delta if hold_steps is None else _snap_holds(sol.delta, hold_steps)
             if keep is not None:

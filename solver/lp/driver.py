@@ -30,7 +30,7 @@ import numpy as np
 from solver.errors import OptionsError, SolverError
 from solver.lp import direction
 from solver.lp.backends import BACKENDS
-from solver.lp.fastpath import fast_path
+from solver.lp.fastpath import Factorization, factorize, free_residual, solve_factored
 from solver.lp.problem import (
     STATUS_COMPENSATED,
     STATUS_CONSTRAINED,
@@ -145,6 +145,7 @@ def solve(
     window: int = 10,
     keep: np.ndarray | None = None,
     threads: int | None = None,
+    factor: Factorization | None = None,
 ) -> LPSolution:
     """Solve the compensation LP of a whole toolpath; see the package docstring.
 
@@ -155,7 +156,9 @@ def solve(
     finite rows are taken as they are (no per-point solve, no bound block) and only moved if
     the direction repair has to; they must lie within the bounds (the outer iteration passes
     the points its previous step already settled). threads: windows solved side by side
-    (default `default_threads()`); the result does not depend on it.
+    (default `default_threads()`); the result does not depend on it. factor: the fast path's
+    `factorize` of this problem's A, row_scale and weights with these rank_tol and sigma_floor,
+    to reuse over solves that change only b (checked for shape and settings, not recomputed).
     Raises OptionsError on bad input, SolverError if a backend fails.
     """
     if backend not in BACKENDS:
@@ -170,18 +173,36 @@ def solve(
     if threads < 1:
         raise OptionsError("threads must be >= 1")
     p = validate(problem)
-    N, m, _ = p.A.shape
-    fast = fast_path(p.A, p.b, p.row_scale, p.weights, rank_tol, sigma_floor)
-    delta = fast.delta.copy()
-    res_free = np.einsum("kij,kj->ki", p.A, delta) - p.b  # the unconstrained minimal residual
+    N, m, n = p.A.shape
+    if factor is None:
+        factor = factorize(p.A, p.row_scale, p.weights, rank_tol, sigma_floor)
+    elif not (
+        factor.A.shape == p.A.shape
+        and np.array_equal(factor.S, p.row_scale)
+        and np.array_equal(factor.w, p.weights)
+        and factor.rank_tol == rank_tol
+        and factor.sigma_floor == sigma_floor
+    ):
+        raise OptionsError("factor was computed for another A, row_scale, weights or tolerance")
     kept = np.zeros(N, dtype=bool)
     if keep is not None:
         keep = np.asarray(keep, dtype=float)
-        if keep.shape != delta.shape:
-            raise OptionsError(f"keep must have shape {delta.shape}, got {keep.shape}")
+        if keep.shape != (N, n):
+            raise OptionsError(f"keep must have shape {(N, n)}, got {keep.shape}")
         kept = np.all(np.isfinite(keep), axis=1)
         if np.any((keep[kept] < p.lower[kept]) | (keep[kept] > p.upper[kept])):
             raise OptionsError("keep values must lie within the bounds")
+    # A kept point needs no per-point optimum (its reduced right-hand side is still computed),
+    # except for the residual it would leave, which tells singular from constrained: certified
+    # points meet their rows exactly, the others are solved.
+    certified = np.ones(N, dtype=bool)
+    certified[factor.special] = False
+    fast = solve_factored(factor, p.b, ~(kept & certified))
+    delta = fast.delta
+    res_free = np.einsum("kij,kj->ki", p.A, delta) - p.b  # the unconstrained minimal residual
+    if keep is not None:
+        skip = np.flatnonzero(kept & certified)
+        res_free[skip] = free_residual(factor, p.b, skip)
         delta[kept] = keep[kept]
     general = np.zeros(N, dtype=bool)
     held = np.zeros(N, dtype=bool)

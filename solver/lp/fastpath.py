@@ -66,6 +66,16 @@ class ReducedRows:
         self._rows = rows  # (len(special), m, n)
         self.shape = A.shape
 
+    @property
+    def special(self) -> np.ndarray:
+        """(Ns,) sorted indices of the points whose rows are stored."""
+        return self._special
+
+    @property
+    def special_rows(self) -> np.ndarray:
+        """(Ns, m, n) their stored rows."""
+        return self._rows
+
     def __getitem__(self, idx: np.ndarray) -> np.ndarray:
         idx = np.asarray(idx)
         m = self.shape[1]
@@ -230,6 +240,166 @@ def _rank3_bases(
     return det, num
 
 
+@dataclass
+class Factorization:
+    """What the fast path computes from A alone, reused over solves with other right-hand
+    sides (the compensation's iterations keep the nominal Jacobian, so A does not change).
+
+    A: (N, m, n) (a reference, not a copy), S: (m,), w: (n,), rank: (N,), E: ReducedRows.
+    Points whose full row rank is not certified ("special", sorted indices (Ns,)) carry
+    their reduced system: E rows (in E), the map f = rhs_map @ (S b) (Ns, m, m) to their
+    reduced right-hand side, and ysc (Ns, m) with which c = f / ysc is the right-hand side of
+    their y = w * delta system (singular values for SVD-reduced points, 1 for row-selected);
+    selected (Ns,) marks the row-selected ones.
+    """
+
+    A: np.ndarray
+    S: np.ndarray
+    w: np.ndarray
+    rank_tol: float
+    sigma_floor: float
+    pattern: np.ndarray
+    rank: np.ndarray
+    E: ReducedRows
+    rhs_map: np.ndarray
+    ysc: np.ndarray
+    selected: np.ndarray
+
+    @property
+    def special(self) -> np.ndarray:
+        return self.E.special
+
+
+def factorize(
+    A: np.ndarray,
+    row_scale: np.ndarray,
+    weights: np.ndarray,
+    rank_tol: float = 1e-9,
+    sigma_floor: float = 0.0,
+) -> Factorization:
+    """Rank, reduced rows and right-hand-side maps of every point of A (N, m, n); see
+    `fast_path` for the arguments."""
+    N, m, n = A.shape
+    S = np.asarray(row_scale, dtype=float)
+    w = np.asarray(weights, dtype=float)
+    rank = np.zeros(N, dtype=np.intp)
+    # rows a point's process does not keep are zero: each point solves its nonzero rows only
+    # (face milling: 3 rows, so m <= n and the certified enumeration, not 6 and the SVD)
+    pattern = (np.any(A != 0, axis=2) * (1 << np.arange(m))[None, :]).sum(axis=1)
+    special: list[np.ndarray] = []
+    special_rows: list[np.ndarray] = []
+    maps: list[np.ndarray] = []
+    yscs: list[np.ndarray] = []
+    sels: list[np.ndarray] = []
+    for code, members in _pattern_groups(pattern):
+        rows = _pattern_rows(code, m)
+        if rows.size == 0:
+            continue  # nothing reachable: delta = 0, rank 0
+        for start in range(0, members.size, CHUNK):
+            sel = members[start : start + CHUNK]
+            As = A[sel] if rows.size == m else A[sel][:, rows]
+            rk, cert, e, T, ysc, chosen = _factor_chunk(As, S[rows], w, rank_tol, sigma_floor)
+            rank[sel] = rk
+            if not cert.all():
+                u = int((~cert).sum())
+                pad = np.zeros((u, m, n))
+                pad[:, : rows.size] = e
+                tmap = np.zeros((u, m, m))
+                tmap[:, : rows.size, rows] = T
+                ys = np.ones((u, m))
+                ys[:, : rows.size] = ysc
+                special.append(sel[~cert])
+                special_rows.append(pad)
+                maps.append(tmap)
+                yscs.append(ys)
+                sels.append(chosen)
+    if special:
+        idx = np.concatenate(special)
+        order = np.argsort(idx)
+        idx = idx[order]
+        rows_all = np.concatenate(special_rows)[order]
+        rhs_map = np.concatenate(maps)[order]
+        ysc_all = np.concatenate(yscs)[order]
+        selected = np.concatenate(sels)[order]
+    else:
+        idx = np.zeros(0, dtype=np.intp)
+        rows_all = np.zeros((0, m, n))
+        rhs_map = np.zeros((0, m, m))
+        ysc_all = np.zeros((0, m))
+        selected = np.zeros(0, dtype=bool)
+    E = ReducedRows(A, S, pattern, idx, rows_all)
+    return Factorization(A, S, w, float(rank_tol), float(sigma_floor), pattern, rank, E,
+                         rhs_map, ysc_all, selected)  # fmt: skip
+
+
+def _pattern_groups(pattern: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """(code, sorted member indices) of every row pattern present."""
+    order = np.argsort(pattern, kind="stable")
+    codes, starts = np.unique(pattern[order], return_index=True)
+    ends = np.append(starts[1:], order.size)
+    return [(int(c), order[s:e]) for c, s, e in zip(codes, starts, ends, strict=True)]
+
+
+def solve_factored(
+    fac: Factorization, b: np.ndarray, points: np.ndarray | None = None
+) -> FastResult:
+    """Per-point optimum for right-hand sides b (N, m) with a factorization of A.
+
+    points: (N,) bool, where delta is wanted (default: everywhere); elsewhere delta is 0, but
+    the reduced right-hand side f is computed for every point (a window may take any point).
+    """
+    A, S, w = fac.A, fac.S, fac.w
+    N, m, n = A.shape
+    Sb = S[None, :] * b
+    want = np.ones(N, dtype=bool) if points is None else np.asarray(points, dtype=bool)
+    y = np.zeros((N, n))
+    f = Sb * ((fac.pattern[:, None] >> np.arange(m)[None, :]) & 1)
+    # certified points: E_k = (S A_k)[rows], f_k = (S b_k)[rows], packed to the front
+    is_special = np.zeros(N, dtype=bool)
+    is_special[fac.special] = True
+    for code, members in _pattern_groups(fac.pattern):
+        rows = _pattern_rows(code, m)
+        if rows.size == 0:
+            continue
+        if rows.size < m:
+            f[members] = 0.0
+            f[members, : rows.size] = Sb[members][:, rows]
+        members = members[want[members] & ~is_special[members]]
+        for start in range(0, members.size, CHUNK):
+            sel = members[start : start + CHUNK]
+            M = (S[rows][None, :, None] * A[sel][:, rows]) / w[None, None, :]
+            y[sel], _ = best_basic(M, Sb[sel][:, rows])
+    if fac.special.size:
+        fs = np.einsum("kij,kj->ki", fac.rhs_map, Sb[fac.special])
+        f[fac.special] = fs
+        sp_want = want[fac.special]
+        rk = fac.rank[fac.special]
+        for r in np.unique(rk[sp_want]).tolist():
+            if r == 0:
+                continue  # nothing reachable: delta = 0 is the least-1-norm least-squares point
+            grp = np.flatnonzero(sp_want & (rk == r))
+            for start in range(0, grp.size, CHUNK):
+                g = grp[start : start + CHUNK]
+                Mr = fac.E.special_rows[g, :r] / (fac.ysc[g, :r, None] * w[None, None, :])
+                y[fac.special[g]], _ = best_basic(Mr, fs[g, :r] / fac.ysc[g, :r])
+    return FastResult(delta=y / w[None, :], rank=fac.rank, E=fac.E, f=f)
+
+
+def free_residual(fac: Factorization, b: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """A_k delta_k - b_k (K, m) at the optimum of the certified points idx (K,), without
+    solving them: each meets its nonzero rows exactly, so the residual is -b_k on its zero rows
+    and 0 elsewhere. (An uncertified point's residual depends on its optimum: its directions
+    below the compensability floor are left, but not exactly nothing is done along them.)
+    Raises ValueError if idx holds an uncertified point."""
+    idx = np.asarray(idx, dtype=np.intp)
+    m = fac.A.shape[1]
+    if fac.special.size and np.isin(idx, fac.special).any():
+        raise ValueError("free_residual of an uncertified point: solve it instead")
+    bits = (fac.pattern[idx][:, None] >> np.arange(m)[None, :]) & 1
+    out: np.ndarray = -b[idx] * (1 - bits)
+    return out
+
+
 def fast_path(
     A: np.ndarray,
     b: np.ndarray,
@@ -243,88 +413,52 @@ def fast_path(
     A: (N, m, n), b: (N, m), row_scale: (m,), weights: (n,); sigma_floor >= 0 absolute singular
     value (of S A / w) below which a direction counts as singular. Returns a FastResult.
     """
-    N, m, n = A.shape
-    S = np.asarray(row_scale, dtype=float)
-    delta = np.zeros((N, n))
-    rank = np.zeros(N, dtype=np.intp)
-    f = np.zeros((N, m))
-    # rows a point's process does not keep are zero: each point solves its nonzero rows only
-    # (face milling: 3 rows, so m <= n and the certified enumeration, not 6 and the SVD)
-    pattern = (np.any(A != 0, axis=2) * (1 << np.arange(m))[None, :]).sum(axis=1)
-    special: list[np.ndarray] = []
-    special_rows: list[np.ndarray] = []
-    for code in np.unique(pattern).tolist():
-        rows = _pattern_rows(code, m)
-        if rows.size == 0:
-            continue  # nothing reachable: delta = 0, rank 0
-        members = np.flatnonzero(pattern == code)
-        whole = rows.size == m
-        for start in range(0, members.size, CHUNK):
-            sel = members[start : start + CHUNK]
-            As = A[sel] if whole else A[sel][:, rows]
-            bs = b[sel] if whole else b[sel][:, rows]
-            d, rk, e, ff, cert = _fast_chunk(As, bs, S[rows], weights, rank_tol, sigma_floor)
-            delta[sel], rank[sel], f[sel, : rows.size] = d, rk, ff
-            if not cert.all():
-                pad = np.zeros((int((~cert).sum()), m, n))
-                pad[:, : rows.size] = e[~cert]
-                special.append(sel[~cert])
-                special_rows.append(pad)
-    order = np.argsort(np.concatenate(special)) if special else np.zeros(0, dtype=np.intp)
-    E = ReducedRows(
-        A, S, pattern,
-        np.concatenate(special)[order] if special else np.zeros(0, dtype=np.intp),
-        np.concatenate(special_rows)[order] if special_rows else np.zeros((0, m, n)),
-    )  # fmt: skip
-    return FastResult(delta=delta, rank=rank, E=E, f=f)
+    return solve_factored(factorize(A, row_scale, weights, rank_tol, sigma_floor), b)
 
 
-def _fast_chunk(
+def _factor_chunk(
     A: np.ndarray,
-    b: np.ndarray,
     S: np.ndarray,
     w: np.ndarray,
     rank_tol: float,
     sigma_floor: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """delta, rank, E, f of a chunk and its (G,) mask of points certified full rank."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rank (G,), certified (G,) of a chunk, and for its uncertified points (U of them) the
+    reduced rows E (U, m, n), the map T (U, m, m) from S b to f, the scale ysc (U, m) of
+    their y-system right-hand side c = f / ysc, and (U,) which of them are row-selected."""
     G, m, n = A.shape
     SA = S[None, :, None] * A
-    Sb = S[None, :] * b
     M = SA / w[None, None, :]
-    y = np.zeros((G, n))
     rank = np.zeros(G, dtype=np.intp)
-    E = np.zeros((G, m, n))
-    f = np.zeros((G, m))
     certified = np.zeros(G, dtype=bool)
     if m <= n:
-        y_full, detG = best_basic(M, Sb)
+        detG = _gram_det(M)
         fro2 = np.sum(M * M, axis=(1, 2))
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             certified = (fro2 > 0) & (detG > CERTIFY_RATIO**2 * fro2**m)
             if sigma_floor > 0:
                 certified &= detG > sigma_floor**2 * fro2 ** (m - 1)
-        y[certified] = y_full[certified]
         rank[certified] = m
-        E[certified] = SA[certified]
-        f[certified] = Sb[certified]
     rest = np.flatnonzero(~certified)
-    if rest.size:
+    U_ = rest.size
+    E = np.zeros((U_, m, n))
+    T = np.zeros((U_, m, m))
+    ysc = np.ones((U_, m))
+    chosen = np.zeros(U_, dtype=bool)
+    if U_:
         U, s, Vh = np.linalg.svd(M[rest], full_matrices=False)  # (R, m, k), (R, k), (R, k, n)
         smax = s[:, :1]
         rk = np.sum(s > np.maximum(rank_tol * smax, sigma_floor), axis=1) * (smax[:, 0] > 0)
         rank[rest] = rk
-        c_all = np.einsum("gik,gi->gk", U, Sb[rest])  # U^T S b, (R, k)
         floor = np.maximum(rank_tol * smax[:, 0], sigma_floor)
         # numerically of full rank in its nonzero rows (rows a process does not keep are
         # zero), singular only by the compensability floor
         nonzero_rows = np.count_nonzero(np.any(M[rest] != 0, axis=2), axis=1)
         by_floor = np.sum(s > rank_tol * smax, axis=1) == nonzero_rows
-        for r in np.unique(rk):
-            grp = rk == r
-            idx = rest[grp]
+        for r in np.unique(rk).tolist():
             if r == 0:
-                continue  # nothing reachable: delta = 0 is the least-1-norm least-squares point
+                continue
+            grp = rk == r
             if r < m and by_floor[grp].any():
                 # Prefer leaving whole components: cancel the r rows that are best conditioned
                 # together (a truncated SVD would leave its residual along a singular vector
@@ -332,25 +466,26 @@ def _fast_chunk(
                 cand = np.flatnonzero(grp & by_floor)  # into rest
                 ok, sub = _row_subsets(M[rest[cand]], r, floor[cand])
                 if ok.any():
-                    k_ok = rest[cand[ok]]
+                    u_ok = cand[ok]
                     rows_ok = sub[ok]
-                    Ms = np.take_along_axis(M[k_ok], rows_ok[:, :, None], axis=1)
-                    cs = np.take_along_axis(Sb[k_ok], rows_ok, axis=1)
-                    y[k_ok], _ = best_basic(Ms, cs)
-                    E[k_ok, :r, :] = np.take_along_axis(SA[k_ok], rows_ok[:, :, None], axis=1)
-                    f[k_ok, :r] = cs
+                    E[u_ok, :r, :] = np.take_along_axis(SA[rest[u_ok]], rows_ok[:, :, None], axis=1)
+                    T[u_ok[:, None], np.arange(r)[None, :], rows_ok] = 1.0
+                    chosen[u_ok] = True
                 grp = grp.copy()
                 grp[cand[ok]] = False
-                idx = rest[grp]
-                if not idx.size:
-                    continue
-            Vr = Vh[grp, :r, :]
-            cr = c_all[grp, :r] / s[grp, :r]
-            y[idx], _ = best_basic(Vr, cr)
+            u = np.flatnonzero(grp)
+            if not u.size:
+                continue
             # E = Sigma_r V_r^T W: rows of the reduced system in delta (not y) coordinates.
-            E[idx, :r, :] = s[grp, :r, None] * Vr * w[None, None, :]
-            f[idx, :r] = c_all[grp, :r]
-    return y / w[None, :], rank, E, f, certified
+            E[u, :r, :] = s[u, :r, None] * Vh[u, :r, :] * w[None, None, :]
+            T[u, :r, :] = np.swapaxes(U[u, :, :r], 1, 2)
+            ysc[u, :r] = s[u, :r]
+    return rank, certified, E, T, ysc, chosen
+
+
+def _gram_det(M: np.ndarray) -> np.ndarray:
+    """det(M M^T) (G,) of stacks M (G, m, n), m <= n."""
+    return np.linalg.det(np.einsum("gin,gjn->gij", M, M))
 
 
 def _row_subsets(M: np.ndarray, r: int, floor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

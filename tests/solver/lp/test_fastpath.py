@@ -197,3 +197,92 @@ def test_sigma_floor_leaves_the_ill_conditioned_row_and_cancels_the_others() -> 
     sol = solve(p, sigma_floor=0.05)
     assert np.all(sol.status == 1)
     np.testing.assert_allclose(sol.delta, fast.delta, atol=1e-12)
+
+
+def _mixed_points(rng: np.random.Generator, N: int) -> tuple[np.ndarray, ...]:
+    """Points of every kind the factorization tells apart: certified full rank on all or some
+    rows, numerically rank-deficient (SVD-reduced), and below the compensability floor
+    (row-selected), in random order."""
+    n, m = 5, 4
+    A = rng.normal(size=(N, m, n))
+    kind = rng.integers(0, 4, N)
+    A[kind == 1, 3] = 0.0  # a row the process does not keep
+    A[kind == 2, 2] = A[kind == 2, 0] + A[kind == 2, 1]  # dependent rows
+    weak = kind == 3
+    A[weak, 2] = 0.0
+    A[weak, 2, 4] = 0.01  # reachable only through a tiny entry: below sigma_floor 0.05
+    b = rng.normal(size=(N, m))
+    S, w = np.array([1.0, 1.0, 2.0, 0.5]), np.array([1.0, 1.0, 1.0, 3.0, 3.0])
+    return A, b, S, w
+
+
+def test_a_factorization_reused_for_another_rhs_is_that_rhs_own_fast_path() -> None:
+    from solver.lp.fastpath import factorize, solve_factored
+
+    rng = np.random.default_rng(21)
+    A, b1, S, w = _mixed_points(rng, 400)
+    b2 = b1 + rng.normal(size=b1.shape)
+    fac = factorize(A, S, w, sigma_floor=0.05)
+    assert fac.special.size and fac.selected.any() and not fac.selected.all()
+    solve_factored(fac, b1)  # a solve leaves nothing behind for the next one
+    again = solve_factored(fac, b2)
+    fresh = fast_path(A, b2, S, w, sigma_floor=0.05)
+    np.testing.assert_array_equal(again.delta, fresh.delta)
+    np.testing.assert_array_equal(again.f, fresh.f)
+    np.testing.assert_array_equal(again.rank, fresh.rank)
+    idx = np.arange(400)
+    np.testing.assert_array_equal(again.E[idx], fresh.E[idx])
+    # on the full-rank points it is the per-point L1 optimum (HiGHS)
+    full = np.flatnonzero(fresh.rank == 4)
+    ref = block_l1_highs(A[full], b2[full], w)
+    assert ref is not None
+    np.testing.assert_allclose(_point_objectives(w, again.delta[full]),
+                               _point_objectives(w, ref), rtol=1e-9, atol=1e-14)  # fmt: skip
+    # only the points asked for are solved; the reduced right-hand side is there for all
+    want = rng.random(400) < 0.5
+    part = solve_factored(fac, b2, want)
+    np.testing.assert_array_equal(part.delta[want], fresh.delta[want])
+    assert not part.delta[~want].any()
+    np.testing.assert_array_equal(part.f, fresh.f)
+
+
+def test_free_residual_is_the_residual_of_the_certified_optimum() -> None:
+    from solver.lp.fastpath import factorize, free_residual
+
+    rng = np.random.default_rng(22)
+    A, b, S, w = _mixed_points(rng, 300)
+    fac = factorize(A, S, w, sigma_floor=0.05)
+    cert = np.setdiff1d(np.arange(300), fac.special)
+    assert cert.size > 50
+    fast = fast_path(A, b, S, w, sigma_floor=0.05)
+    res = np.einsum("kij,kj->ki", A[cert], fast.delta[cert]) - b[cert]
+    np.testing.assert_allclose(free_residual(fac, b, cert), res, atol=1e-12)
+    with pytest.raises(ValueError):
+        free_residual(fac, b, fac.special[:3])
+
+
+def test_a_solve_given_the_factorization_is_the_same_solve() -> None:
+    from dataclasses import replace
+
+    from solver.errors import OptionsError
+    from solver.lp.fastpath import factorize
+    from tests.solver.lp.paths import reversing_path
+
+    rng = np.random.default_rng(23)
+    p = reversing_path(rng, 300, bound=0.2, idle_axis=2, idle_span=(0.3, 0.6))
+    plain = solve(p, sigma_floor=0.05)
+    fac = factorize(p.A, p.row_scale, p.weights, sigma_floor=0.05)
+    given_fac = solve(p, sigma_floor=0.05, factor=fac)
+    np.testing.assert_array_equal(given_fac.delta, plain.delta)
+    np.testing.assert_array_equal(given_fac.status, plain.status)
+    # with kept points (their optimum is not recomputed), statuses still match a plain solve
+    keep = np.where((np.arange(300) % 3 == 0)[:, None], plain.delta, np.nan)
+    a = solve(p, sigma_floor=0.05, keep=keep)
+    b = solve(p, sigma_floor=0.05, keep=keep, factor=fac)
+    np.testing.assert_array_equal(a.delta, b.delta)
+    np.testing.assert_array_equal(a.status, b.status)
+    np.testing.assert_array_equal(a.status, plain.status)
+    with pytest.raises(OptionsError):
+        solve(p, sigma_floor=0.01, factor=fac)  # another floor
+    with pytest.raises(OptionsError):
+        solve(replace(p, weights=p.weights * 2), sigma_floor=0.05, factor=fac)
