@@ -29,7 +29,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from solver.lp.backends import Stage, solve_stage
-from solver.lp.direction import StepRules
+from solver.lp.chains import reduce_chains
+from solver.lp.direction import DIR_TOL, StepRules
 from solver.lp.fastpath import ReducedRows
 
 # Windows of this many points or more (a whole face pass or drilling section under an idle
@@ -179,8 +180,11 @@ def solve_points(
         if d is not None:
             return PointsResult("exact", _clip(d, lb, ub).reshape(K, n))
     R, rr = _residual_rows(data, idx)
-    phase1 = Stage(K, n, None, R, rr, H, g, G, h, lb, ub)
-    d1 = solve_stage(phase1, backend)
+    kept1: np.ndarray | None = None  # variables phase 1 solved for, when not all
+    if window is None:
+        d1 = solve_stage(Stage(K, n, None, R, rr, H, g, G, h, lb, ub), backend)
+    else:
+        d1, kept1 = _phase1_reduced(data, window, delta, R, rr, backend)
     if d1 is None:
         return PointsResult("infeasible", None)
     d1 = _clip(d1, lb, ub)
@@ -207,10 +211,68 @@ def solve_points(
             np.concatenate([h, reached + data.tau, -reached + data.tau]), lb, ub,
         )  # fmt: skip
         d2 = solve_stage(phase2, backend)
+    if d2 is None and kept1 is not None:
+        # the reduced phase 1 left its eliminated variables at 0: complete them (any feasible
+        # values do: the kept ones fix the residual)
+        fix = sp.identity(v, format="csr")[np.flatnonzero(kept1)]
+        fill = Stage(K, n, w, None, None, sp.vstack([fix, H], format="csr"),
+                     np.concatenate([d1[kept1], g]), G, h, lb, ub)  # fmt: skip
+        full = solve_stage(fill, backend)
+        if full is None:
+            return PointsResult("infeasible", None)
+        d1 = _clip(full, lb, ub)
     p1 = d1.reshape(K, n)
     if d2 is None:
         return PointsResult("relaxed", p1, p1)
     return PointsResult("relaxed", _clip(d2, lb, ub).reshape(K, n), p1)
+
+
+def _phase1_reduced(
+    data: PathData,
+    window: tuple[int, int],
+    delta: np.ndarray,
+    R: sp.csr_matrix,
+    rr: np.ndarray,
+    backend: str,
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Phase 1 of window [a, b) on its costed variables only (`chains.reduce_chains`): the
+    same residual, a smaller problem. Returns d (K n,) with the eliminated variables at 0 (None
+    when infeasible) and the (K n,) mask of the variables solved for, None if all were (else a
+    caller that needs d itself must complete it)."""
+    a, b = window
+    N, n = delta.shape
+    K = b - a
+    r = data.rules
+    lo = np.where(r.hold, 0.0, np.where(r.sign > 0, -r.const, -np.inf))  # (N-1, n)
+    hi = np.where(r.hold, 0.0, np.where(r.sign < 0, -r.const, np.inf))
+    lb = data.lower[a:b].copy()
+    ub = data.upper[a:b].copy()
+    if a > 0:  # step a-1 from the frozen delta[a-1]
+        lb[0] = np.maximum(lb[0], delta[a - 1] + lo[a - 1])
+        ub[0] = np.minimum(ub[0], delta[a - 1] + hi[a - 1])
+    if b < N:  # step b-1 to the frozen delta[b]
+        lb[-1] = np.maximum(lb[-1], delta[b] - hi[b - 1])
+        ub[-1] = np.minimum(ub[-1], delta[b] - lo[b - 1])
+    costed = np.zeros(K * n, dtype=bool)
+    costed[R.indices[R.data != 0]] = True
+    red = reduce_chains(lo[a : b - 1], hi[a : b - 1], lb, ub, costed.reshape(K, n))
+    keep = red.kept.reshape(-1)
+    v = int(keep.sum())
+    lb_r, ub_r = red.lb, red.ub
+    cross = lb_r > ub_r
+    if np.any(cross):
+        # summed steps round: a crossing within the rules' tolerance is a pinned variable
+        if np.any(lb_r[cross] - ub_r[cross] > DIR_TOL * (1.0 + np.abs(ub_r[cross]))):
+            return None, None
+        mid = 0.5 * (lb_r + ub_r)
+        lb_r, ub_r = np.where(cross, mid, lb_r), np.where(cross, mid, ub_r)
+    stage = Stage(v, 1, None, R[:, keep], rr, red.H, red.g, red.G, red.h, lb_r, ub_r)
+    x = solve_stage(stage, backend)
+    if x is None:
+        return None, None
+    d = np.zeros(K * n)
+    d[keep] = x
+    return d, None if keep.all() else keep
 
 
 def _clip(d: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:

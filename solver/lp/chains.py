@@ -1,0 +1,133 @@
+"""Exact elimination of zero-cost variables from a window's direction chains.
+
+In the least-squares phase of a window most corrections carry no cost: a face-milling point
+keeps EZ, EA, EB, which X, Y and C do not reach, so only the direction rules (and the bounds)
+tie those variables to the rest. The rules couple one axis at consecutive points only:
+per axis, the window is a chain  l_s <= x_{s+1} - x_s <= u_s  with bounds  lb_j <= x_j <= ub_j.
+Eliminating a run of chain variables between two kept ones p < q is exact (Fourier-Motzkin on a
+path): the pairs (x_p, x_q) that some values in between complete are those with
+
+    L <= x_q - x_p <= U                     L, U: sums of l_s, u_s over the steps p .. q-1
+    max_j (lb_j + L_jq) <= x_q <= min_j (ub_j + U_jq)
+    max_j (lb_j - U_pj) <= x_p <= min_j (ub_j - L_pj)     (j over the points strictly between)
+
+(L_jq = sum of l_s for s = j .. q-1.) So the phase sees only the costed variables, with the
+same optimum; the window's first and last point are always kept (their values are compared
+with the frozen neighbours). l_s is finite or -inf and u_s finite or +inf, so sums never meet
+inf - inf; they are taken from prefix sums of the finite parts (rounding ~1e-16 of the summed
+steps, far below the rules' tolerance).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass(frozen=True)
+class ReducedChains:
+    """The chains over the kept variables.
+
+    kept: (K, n) bool; variables are numbered k * n + i over the window and, reduced, in that
+    order over the kept ones (v of them). G: (s, v), h: (s,) inequalities G x <= h; H: (t, v),
+    g: (t,) equalities (runs whose steps are all holds); lb, ub: (v,) tightened bounds.
+    """
+
+    kept: np.ndarray
+    G: sp.csr_matrix
+    h: np.ndarray
+    H: sp.csr_matrix
+    g: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+
+
+def reduce_chains(
+    step_lo: np.ndarray,
+    step_hi: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    costed: np.ndarray,
+) -> ReducedChains:
+    """Eliminate the variables that are not costed (and not at the window's ends).
+
+    The chain must be feasible (the window solver checks that exactly first): conditions among
+    eliminated variables alone are not repeated in the result.
+
+    step_lo, step_hi: (K-1, n) bounds of x_{k+1} - x_k (-inf / +inf where free); lb, ub: (K, n)
+    bounds of each variable (the rules to frozen neighbours folded in); costed: (K, n) bool.
+    """
+    K, n = lb.shape
+    kept = np.asarray(costed, dtype=bool).copy()
+    kept[0] = True
+    kept[-1] = True
+    number = np.full((K, n), -1, dtype=np.intp)
+    number.reshape(-1)[kept.reshape(-1)] = np.arange(int(kept.sum()))
+    new_lb = lb[kept].astype(float)  # (v,) in k-major order, as number
+    new_ub = ub[kept].astype(float)
+    g_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (p index, q index, rhs) x<=
+    e_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    for i in range(n if K > 1 else 0):
+        pos = np.flatnonzero(kept[:, i])
+        lo, hi = step_lo[:, i], step_hi[:, i]
+        lo_inf, hi_inf = np.isneginf(lo), np.isposinf(hi)
+        Pl = np.concatenate([[0.0], np.cumsum(np.where(lo_inf, 0.0, lo))])  # (K,)
+        Pu = np.concatenate([[0.0], np.cumsum(np.where(hi_inf, 0.0, hi))])
+        Cl = np.concatenate([[0], np.cumsum(lo_inf)])
+        Cu = np.concatenate([[0], np.cumsum(hi_inf)])
+        p, q = pos[:-1], pos[1:]  # consecutive kept points: one segment each
+        L = np.where(Cl[q] == Cl[p], Pl[q] - Pl[p], -np.inf)
+        U = np.where(Cu[q] == Cu[p], Pu[q] - Pu[p], np.inf)
+        lb_q = np.full(p.size, -np.inf)
+        ub_q = np.full(p.size, np.inf)
+        lb_p = np.full(p.size, -np.inf)
+        ub_p = np.full(p.size, np.inf)
+        inner = np.flatnonzero(~kept[:, i])
+        if inner.size:
+            seg = np.searchsorted(q, inner)  # segment of each eliminated point
+            qj, pj = q[seg], p[seg]
+            lbj, ubj = lb[inner, i], ub[inner, i]
+            with np.errstate(invalid="ignore"):
+                t_a = np.where(Cl[qj] == Cl[inner], lbj + (Pl[qj] - Pl[inner]), -np.inf)
+                t_b = np.where(Cu[qj] == Cu[inner], ubj + (Pu[qj] - Pu[inner]), np.inf)
+                t_c = np.where(Cu[inner] == Cu[pj], lbj - (Pu[inner] - Pu[pj]), -np.inf)
+                t_d = np.where(Cl[inner] == Cl[pj], ubj - (Pl[inner] - Pl[pj]), np.inf)
+            np.maximum.at(lb_q, seg, t_a)
+            np.minimum.at(ub_q, seg, t_b)
+            np.maximum.at(lb_p, seg, t_c)
+            np.minimum.at(ub_p, seg, t_d)
+        iq, ip = number[q, i], number[p, i]
+        np.maximum.at(new_lb, iq, lb_q)
+        np.minimum.at(new_ub, iq, ub_q)
+        np.maximum.at(new_lb, ip, lb_p)
+        np.minimum.at(new_ub, ip, ub_p)
+        eq = np.isfinite(L) & (L == U)
+        e_rows.append((ip[eq], iq[eq], L[eq]))
+        up = np.isfinite(U) & ~eq
+        g_rows.append((ip[up], iq[up], U[up]))  # x_q - x_p <= U
+        dn = np.isfinite(L) & ~eq
+        g_rows.append((iq[dn], ip[dn], -L[dn]))  # x_p - x_q <= -L
+    v = new_lb.size
+    G, h = _difference_rows(g_rows, v)
+    H, g = _difference_rows(e_rows, v)
+    return ReducedChains(kept, G, h, H, g, new_lb, new_ub)
+
+
+def _difference_rows(
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]], v: int
+) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Rows x[plus] - x[minus] (relation) rhs, from (minus, plus, rhs) triples."""
+    if not parts:
+        return sp.csr_matrix((0, v)), np.zeros(0)
+    minus = np.concatenate([p[0] for p in parts])
+    plus = np.concatenate([p[1] for p in parts])
+    rhs = np.concatenate([p[2] for p in parts])
+    t = np.arange(rhs.size)
+    M = sp.csr_matrix(
+        (np.concatenate([np.ones(t.size), -np.ones(t.size)]),
+         (np.concatenate([t, t]), np.concatenate([plus, minus]))),
+        shape=(t.size, v),
+    )  # fmt: skip
+    return M, rhs

@@ -1,0 +1,172 @@
+"""Eliminating zero-cost chain variables is exact: checked against feasibility LPs (HiGHS)
+of the whole chain, and through the window solver against the unreduced phase 1."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from solver.lp import CompensationLP
+from solver.lp.chains import reduce_chains
+
+
+def _random_chain(rng: np.random.Generator, K: int, n: int) -> tuple[np.ndarray, ...]:
+    """Dyadic data (multiples of 1/8), so that every sum below is exact in floating point."""
+    def dy(size: tuple[int, ...], lo: int, hi: int) -> np.ndarray:
+        return rng.integers(lo, hi, size=size) / 8.0
+
+    kind = rng.integers(0, 5, size=(K - 1, n))  # free, >= l, <= u, hold, both
+    a, b = dy((K - 1, n), -8, 4), dy((K - 1, n), 0, 12)
+    lo = np.where((kind == 1) | (kind == 4), a, -np.inf)
+    hi = np.where((kind == 2) | (kind == 4), a + b, np.inf)
+    lo[kind == 3] = 0.0
+    hi[kind == 3] = 0.0
+    lb = dy((K, n), -24, 0)
+    ub = lb + dy((K, n), 0, 40)
+    open_lo = rng.random((K, n)) < 0.2
+    open_hi = rng.random((K, n)) < 0.2
+    lb[open_lo] = -np.inf
+    ub[open_hi] = np.inf
+    costed = rng.random((K, n)) < 0.4
+    return lo, hi, lb, ub, costed
+
+
+def _completes(lo, hi, lb, ub, kept, x) -> bool:  # type: ignore[no-untyped-def]
+    """Whether the chain has values for the eliminated variables, given the kept ones x
+    (a feasibility LP over the whole chain, kept variables fixed)."""
+    K, n = lb.shape
+    lbv, ubv = lb.reshape(-1).copy(), ub.reshape(-1).copy()
+    sel = kept.reshape(-1)
+    if np.any(x < lbv[sel]) or np.any(x > ubv[sel]):
+        return False
+    lbv[kept.reshape(-1)] = x
+    ubv[kept.reshape(-1)] = x
+    rows, rhs = [], []
+    for k in range(K - 1):
+        for i in range(n):
+            e = np.zeros(K * n)
+            e[(k + 1) * n + i], e[k * n + i] = 1.0, -1.0
+            if np.isfinite(hi[k, i]):
+                rows.append(e)
+                rhs.append(hi[k, i])
+            if np.isfinite(lo[k, i]):
+                rows.append(-e)
+                rhs.append(-lo[k, i])
+    res = linprog(np.zeros(K * n), A_ub=np.array(rows) if rows else None,
+                  b_ub=np.array(rhs) if rhs else None,
+                  bounds=np.column_stack([lbv, ubv]), method="highs")  # fmt: skip
+    return bool(res.status == 0)
+
+
+def _reduced_ok(red, x) -> bool:  # type: ignore[no-untyped-def]
+    tol = 1e-12
+    return bool(
+        np.all(x >= red.lb - tol) and np.all(x <= red.ub + tol)
+        and np.all(red.G @ x <= red.h + tol) and np.all(np.abs(red.H @ x - red.g) <= tol)
+    )  # fmt: skip
+
+
+def test_the_reduced_chains_are_the_projection_of_the_whole_ones() -> None:
+    # reduce_chains wants a feasible chain (the window solver checks that first, exactly)
+    seen: list[bool] = []
+    chains = 0
+    for seed in range(200):
+        rng = np.random.default_rng(seed)
+        K, n = int(rng.integers(1, 9)), int(rng.integers(1, 3))
+        lo, hi, lb, ub, costed = _random_chain(rng, K, n)
+        if not _completes(lo, hi, lb, ub, np.zeros((K, n), dtype=bool), np.zeros(0)):
+            continue
+        chains += 1
+        red = reduce_chains(lo, hi, lb, ub, costed)
+        kept = red.kept
+        assert kept[0].all() and kept[-1].all() and np.all(kept | ~costed)
+        v = int(kept.sum())
+        for _ in range(40):
+            # kept values on a 1/16 grid around the bounds: both sides of every derived limit
+            x = rng.integers(-40, 40, size=v) / 16.0
+            whole = _completes(lo, hi, lb, ub, kept, x)
+            assert _reduced_ok(red, x) == whole, (seed, x)
+            seen.append(whole)
+    # both answers must have come up often, or one side would go untested
+    assert chains > 50 and 0.05 < np.mean(seen) < 0.95, (chains, np.mean(seen))
+
+
+def test_a_hold_run_becomes_one_equality_and_free_steps_none() -> None:
+    lo = np.array([[0.0], [0.0], [-np.inf]])
+    hi = np.array([[0.0], [0.0], [np.inf]])
+    lb = np.full((4, 1), -1.0)
+    ub = np.full((4, 1), 1.0)
+    costed = np.array([[True], [False], [True], [True]])
+    red = reduce_chains(lo, hi, lb, ub, costed)
+    assert red.H.shape[0] == 1 and red.G.shape[0] == 0
+    np.testing.assert_array_equal(red.H.toarray(), [[-1.0, 1.0, 0.0]])
+
+
+def _relaxed_path(seed: int) -> tuple[CompensationLP, np.ndarray, np.ndarray]:
+    """An idle stretch whose only reaching axis may not reverse (monotone), with an oscillating
+    target: the window is relaxed, and most of its variables carry no cost (zero columns)."""
+    rng = np.random.default_rng(seed)
+    N, m, n = 90, 2, 4
+    nominal = np.zeros((N, n))
+    nominal[:10, 0] = np.arange(10.0)  # axis 0 moves, then idles (monotone: may creep up)
+    nominal[10:, 0] = 9.0
+    nominal[:, 1] = np.cumsum(rng.uniform(0.5, 2.0, N) * np.where(np.arange(N) % 30 < 15, 1, -1))
+    nominal[:, 2] = np.where(np.arange(N) < 45, 0.0, 1.0)  # one step in the middle
+    A = np.zeros((N, m, n))
+    A[:, 0, 0] = 1.0
+    A[:, 1, 1] = rng.uniform(0.5, 1.5, N)
+    some = rng.random(N) < 0.2
+    A[some, 1, 2] = rng.uniform(0.5, 1.5, int(some.sum()))  # axis 2 reaches row 1 at some points
+    A[some, 1, 3] = rng.uniform(-1.0, 1.0, int(some.sum()))
+    b = np.zeros((N, m))
+    b[:, 0] = 0.01 * np.sin(np.arange(N) / 4.0) + 0.002 * rng.normal(size=N)
+    b[:, 1] = 0.01 * rng.normal(size=N)
+    box = np.full((N, n), 0.05)
+    p = CompensationLP(A, b, np.array([1.0, 2.0]), np.full(m, 1e-9), np.array([1.0, 1.0, 3.0, 2.0]),
+                       -box, box, nominal, True, "monotone")  # fmt: skip
+    return p, A, b
+
+
+def test_a_relaxed_window_with_zero_cost_variables_is_the_global_lexicographic_optimum() -> None:
+    import cvxpy as cp
+
+    from solver.lp import solve
+    from tests.solver.lp.oracles import direction_matrix
+
+    for seed in range(3):
+        p, A, b = _relaxed_path(seed)
+        sol = solve(p)
+        assert sol.general.any()
+        N, m, n = A.shape
+        G, h = direction_matrix(p.nominal, "monotone")
+        S = p.row_scale
+        # the oracle: one global two-phase problem over the whole path (cvxpy, Clarabel)
+        d = cp.Variable(N * n)
+        Ablk = np.zeros((N * m, N * n))
+        for k in range(N):
+            Ablk[k * m:(k + 1) * m, k * n:(k + 1) * n] = S[:, None] * A[k]
+        r = Ablk @ d - np.repeat(S[None, :], N, 0).ravel() * b.ravel()
+        cons = [G @ d <= h, d >= p.lower.ravel(), d <= p.upper.ravel()]
+        ph1 = cp.Problem(cp.Minimize(cp.sum_squares(r)), cons)
+        ph1.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+        f1_ref = ph1.value
+        ours = Ablk @ sol.delta.ravel() - np.repeat(S[None, :], N, 0).ravel() * b.ravel()
+        assert f1_ref > 1e-6  # relaxed indeed
+        assert float(ours @ ours) == pytest.approx(f1_ref, rel=1e-7)
+        w = np.tile(p.weights, N)
+        # phase 2: least weighted 1-norm with the residual vector of phase 1 (unique), as an
+        # exact LP (HiGHS) in (d, t), |d| <= t
+        v = N * n
+        Ar = Ablk @ np.asarray(d.value)
+        eye = np.eye(v)
+        lp = linprog(
+            np.concatenate([np.zeros(v), w]),
+            A_ub=np.block([[G.toarray(), np.zeros((G.shape[0], v))], [eye, -eye], [-eye, -eye]]),
+            b_ub=np.concatenate([h, np.zeros(2 * v)]),
+            A_eq=np.hstack([Ablk, np.zeros((N * m, v))]), b_eq=Ar,
+            bounds=[*zip(p.lower.ravel(), p.upper.ravel(), strict=True), *[(0, None)] * v],
+            method="highs",
+        )
+        assert lp.status == 0, lp.message
+        assert float(w @ np.abs(sol.delta.ravel())) == pytest.approx(lp.fun, rel=1e-7)
