@@ -17,9 +17,12 @@ Backends:
   stages are solved by proximal-point iterations of strongly convex QPs (`_osqp_lp`), which
   reach ~1e-10 relative; slow (0.3-15 s per window), meant as a cross-check, not for
   production paths. If OSQP ends without a solution a SolverError is raised.
-* "highs" (default): scipy.optimize.linprog(method="highs") for L1 stages (dual simplex,
-  vertex-exact; 2.3x faster than Clarabel end to end on the 10^4-line bench program, same
-  result to 1e-6 relative).
+* "highs" (default): HiGHS' dual simplex for L1 stages (vertex-exact; 2.3x faster than
+  Clarabel end to end on the 10^4-line bench program, same result to 1e-6 relative), called
+  through the bindings scipy ships for linprog(method="highs") with linprog's options, the
+  epigraph LP written straight into column-wise form (`_epigraph_rows`); the same model and
+  HiGHS build as linprog, so the same vertex (bit for bit), 41 -> 28 ms per 700-point window.
+  Where those bindings are missing, through linprog itself.
   HiGHS' QP solver is not used for the LSQ stage (phase 1 of the relaxed problem): that stage
   falls back to Clarabel, documented here and in the README of the layer.
 * "cvxpy": the readable reference formulation written natively in cvxpy
@@ -47,6 +50,22 @@ import scipy.sparse as sp
 from scipy.optimize import linprog
 
 from solver.errors import OptionsError, SolverError
+
+try:
+    # The HiGHS bindings scipy's linprog itself calls (scipy >= 1.15). Calling them directly
+    # skips linprog's input checks, its Python loop over the columns for the bound multipliers
+    # and a second sparse stack (8-11 ms of 38-44 ms per 700-point face-pass window), with the
+    # same HiGHS build and so the same vertex. The separate highspy package is not used: it ships
+    # another HiGHS version (1.16 vs scipy's 1.12), which picks other optimal vertices of the
+    # degenerate window LPs (corrections moved by up to 9e-3 at equal objective) and prints a
+    # banner on stdout when its Highs class is first built.
+    from scipy.optimize._highspy import _core as _hcore
+
+    _hcore._Highs, _hcore.MatrixFormat.kColwise, _hcore.ObjSense.kMinimize  # noqa: B018
+    _OPTIMAL = _hcore.HighsModelStatus.kOptimal
+    _INFEASIBLE = _hcore.HighsModelStatus.kInfeasible
+except (ImportError, AttributeError):  # other scipy layouts: through linprog
+    _hcore = None
 
 BACKENDS = ("clarabel", "osqp", "highs", "cvxpy")
 TOL = 1e-10
@@ -153,7 +172,11 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
         raise OptionsError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend == "cvxpy":
         d = _cvxpy(stage)
-        return None if d is None else np.minimum(np.maximum(d, stage.lb), stage.ub)
+        return None if d is None else _clip(d, stage)
+    if backend == "highs" and stage.weights is not None and _hcore is not None:
+        # the epigraph LP straight into HiGHS' column-wise form (no SparseQP in between)
+        z = _run_highs(*_epigraph_rows(stage))
+        return None if z is None else _clip(z[: stage.K * stage.n], stage)
     lsq_on_clarabel = stage.weights is None and backend in ("clarabel", "highs")
     # Clarabel gets the LSQ stage in normal-equation form (35 % faster on face-pass windows,
     # same optimum to ~1e-11 relative); the residual-variable form is its fallback
@@ -180,9 +203,13 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
         z = _highs(qp)
     if z is None:
         return None
+    return _clip(z[: qp.nd], stage)
+
+
+def _clip(d: np.ndarray, stage: Stage) -> np.ndarray:
     # Interior-point and ADMM solutions sit up to ~1e-10 outside a binding bound; bounds are
     # hard limits (travel, maximum correction), so the result is put back inside them.
-    return np.minimum(np.maximum(z[: qp.nd], stage.lb), stage.ub)
+    return np.minimum(np.maximum(d, stage.lb), stage.ub)
 
 
 class _InaccurateError(SolverError):
@@ -333,6 +360,125 @@ def _osqp_lp(qp: SparseQP) -> np.ndarray | None:
 
 
 def _highs(qp: SparseQP) -> np.ndarray | None:
+    """LP qp (P == 0) by HiGHS' dual simplex: z, or None when infeasible."""
+    if _hcore is None:
+        return _highs_linprog(qp)
+    s = qp.G.shape[0]
+    # rows G then Aeq, as linprog orders them: the same model gives the same vertex
+    A = sp.vstack([qp.G, qp.Aeq], format="csc")
+    row_lo = np.concatenate([np.full(s, -np.inf), qp.beq])
+    row_up = np.concatenate([qp.h, qp.beq])
+    return _run_highs(qp.c, A, row_lo, row_up, qp.lb, qp.ub)
+
+
+def _epigraph_rows(
+    stage: Stage,
+) -> tuple[np.ndarray, sp.csc_matrix, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The L1 stage's epigraph LP in HiGHS' form  min c^T z,  row_lo <= A z <= row_up,
+    lb <= z <= ub,  z = [d, t] (2v,), built column by column (v = K * n).
+
+    Rows: G d <= h (s), d - t <= 0 (v), -d - t <= 0 (v), Aeq d = beq (q): to_sparse_qp's
+    G then Aeq, as `_highs` passes it, so both give the same model entry for entry. Column j of
+    d holds G's column j, +1 at row s + j, -1 at row s + v + j and Aeq's column j; column j of t
+    holds -1 at rows s + j and s + v + j. Written straight into the CSC arrays: 0.4 ms instead
+    of 1.7 ms for to_sparse_qp's block stacking plus 0.24 ms for stacking G on Aeq, on the
+    700-point windows of a 10^5-line run (v = 3500).
+    Returns (c, A, row_lo, row_up, lb, ub); A: (s + 2v + q, 2v) CSC, sorted indices.
+    """
+    assert stage.weights is not None
+    v = stage.K * stage.n
+    # tocsc may return the stage's own matrix: sorted copies, never sorting it in place
+    Gc = stage.G.tocsc()
+    Ac = stage.Aeq.tocsc()
+    Gc = Gc if Gc.has_sorted_indices else Gc.sorted_indices()
+    Ac = Ac if Ac.has_sorted_indices else Ac.sorted_indices()
+    s, q = Gc.shape[0], Ac.shape[0]
+    gn = np.diff(Gc.indptr)
+    an = np.diff(Ac.indptr)
+    d_len = gn + 2 + an
+    indptr = np.zeros(2 * v + 1, dtype=np.int32)
+    indptr[1 : v + 1] = np.cumsum(d_len)
+    indptr[v + 1 :] = indptr[v] + 2 * np.arange(1, v + 1)
+    nnz = int(indptr[-1])
+    indices = np.empty(nnz, dtype=np.int32)
+    data = np.empty(nnz)
+    start = indptr[:v]
+    cols = np.arange(v)
+    # G's entries first in each d column (their rows 0..s-1 come first), then the two epigraph
+    # rows, then Aeq's (rows from s + 2v): sorted within each column like a stacked matrix
+    pos = np.arange(Gc.nnz) + np.repeat(start - Gc.indptr[:-1], gn)
+    indices[pos] = Gc.indices
+    data[pos] = Gc.data
+    pos = start + gn
+    indices[pos], data[pos] = s + cols, 1.0
+    indices[pos + 1], data[pos + 1] = s + v + cols, -1.0
+    pos = np.arange(Ac.nnz) + np.repeat(start + gn + 2 - Ac.indptr[:-1], an)
+    indices[pos] = Ac.indices + s + 2 * v
+    data[pos] = Ac.data
+    tail = indptr[v]
+    indices[tail::2], indices[tail + 1 :: 2] = s + cols, s + v + cols
+    data[tail:] = -1.0
+    A = sp.csc_matrix((data, indices, indptr), shape=(s + 2 * v + q, 2 * v))
+    c = np.concatenate([np.zeros(v), stage.weights])
+    row_lo = np.concatenate([np.full(s + 2 * v, -np.inf), stage.beq])
+    row_up = np.concatenate([stage.h, np.zeros(2 * v), stage.beq])
+    lb = np.concatenate([stage.lb, np.zeros(v)])
+    ub = np.concatenate([stage.ub, np.full(v, np.inf)])
+    return c, A, row_lo, row_up, lb, ub
+
+
+def _run_highs(
+    c: np.ndarray,
+    A: sp.csc_matrix,
+    row_lo: np.ndarray,
+    row_up: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+) -> np.ndarray | None:
+    """min c^T z  s.t.  row_lo <= A z <= row_up, lb <= z <= ub by HiGHS (scipy's bindings).
+
+    A: (rows, nz) CSC; bounds may be infinite. Returns z (nz,), or None when HiGHS proves the
+    LP infeasible; any other end is a SolverError. The options are the ones linprog passes
+    (method="highs": presolve on, dual simplex, feasibility tolerances TOL, no output). A fresh
+    Highs object per call: windows are solved from several threads at once, and HiGHS objects
+    are not shared between threads (its run() releases the GIL).
+    """
+    assert _hcore is not None
+    nz, rows = c.shape[0], A.shape[0]
+    indptr = np.ascontiguousarray(A.indptr, dtype=np.int32)
+    indices = np.ascontiguousarray(A.indices, dtype=np.int32)
+    h = _hcore._Highs()
+    # output off before anything else, so that no call logs to stdout
+    for key, val in (
+        ("output_flag", False),
+        ("log_to_console", False),
+        ("presolve", "on"),
+        ("simplex_strategy", 1),  # dual simplex, as linprog's method="highs"
+        ("primal_feasibility_tolerance", TOL),
+        ("dual_feasibility_tolerance", TOL),
+    ):
+        if h.setOptionValue(key, val) == _hcore.HighsStatus.kError:
+            raise SolverError(f"HiGHS rejected option {key}={val!r}")
+    # the overload taking arrays: filling a HighsLp's fields converts every array element by
+    # element (5 ms per 700-point window); integrality all continuous (0) rather than an
+    # empty array, which HiGHS would read num_col entries from
+    status = h.passModel(
+        nz, rows, A.nnz, int(_hcore.MatrixFormat.kColwise), int(_hcore.ObjSense.kMinimize),
+        0.0, c, lb, ub, row_lo, row_up, indptr, indices, A.data, np.zeros(nz, dtype=np.int32),
+    )  # fmt: skip
+    if status == _hcore.HighsStatus.kError:
+        raise SolverError("HiGHS rejected the model")
+    h.run()
+    status = h.getModelStatus()
+    if status == _OPTIMAL:
+        return np.asarray(h.getSolution().col_value)
+    if status == _INFEASIBLE:
+        return None
+    raise SolverError(f"HiGHS ended with status {h.modelStatusToString(status)}")
+
+
+def _highs_linprog(qp: SparseQP) -> np.ndarray | None:
+    """`_highs` through scipy.optimize.linprog, where scipy's HiGHS bindings are not found."""
     res = linprog(
         qp.c,
         A_ub=qp.G if qp.G.shape[0] else None,

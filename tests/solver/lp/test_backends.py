@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from solver.errors import OptionsError
-from solver.lp import BACKENDS, solve
-from solver.lp.backends import Stage, solve_stage
+from solver.errors import OptionsError, SolverError
+from solver.lp import BACKENDS, backends, solve
+from solver.lp.backends import SparseQP, Stage, solve_stage
 from tests.solver.lp.oracles import block_l1_highs, direction_matrix
 from tests.solver.lp.paths import objective, reversing_path
 
@@ -121,3 +121,110 @@ def test_unknown_backend_is_an_options_error() -> None:
     p = reversing_path(np.random.default_rng(0), 5)
     with pytest.raises(OptionsError):
         solve(p, "gurobi")
+
+
+# --- HiGHS called directly against scipy's linprog ------------------------------------------
+
+
+def _random_lp(seed: int, infeasible: bool = False) -> SparseQP:
+    """A random sparse LP  min c^T z, Aeq z = beq, G z <= h, lb <= z <= ub  with an optimum.
+
+    Built around a feasible z0 (some inequality rows and bounds tight there); c >= 0 on columns
+    bounded below and c <= 0 on columns bounded above only, so the LP is bounded. With
+    `infeasible` one equality row asks for more than the bounds allow.
+    """
+    rng = np.random.default_rng(seed)
+    nz = int(rng.integers(5, 60))
+    q = int(rng.integers(0, nz // 2 + 1))
+    s = int(rng.integers(0, 2 * nz))
+    z0 = rng.normal(size=nz)
+    Aeq = sp.random(q, nz, density=0.2, random_state=rng, format="csc")
+    G = sp.random(s, nz, density=0.2, random_state=rng, format="csc")
+    h = G @ z0 + np.where(rng.random(s) < 0.3, 0.0, rng.uniform(0, 1, s))
+    lb = np.where(rng.random(nz) < 0.2, -np.inf, z0 - np.where(rng.random(nz) < 0.3, 0, 1))
+    ub = np.where(rng.random(nz) < 0.3, np.inf, z0 + rng.uniform(0, 1, nz))
+    ub[~np.isfinite(lb) & ~np.isfinite(ub)] = z0[~np.isfinite(lb) & ~np.isfinite(ub)] + 1.0
+    c = np.where(np.isfinite(lb), rng.uniform(0, 1, nz), -rng.uniform(0, 1, nz))
+    beq = Aeq @ z0
+    if infeasible:
+        ub[0] = z0[0] + 0.5
+        row = sp.csc_matrix(([1.0], ([0], [0])), shape=(1, nz))
+        Aeq = sp.vstack([Aeq, row], format="csc")
+        beq = np.concatenate([beq, [ub[0] + 1.0]])
+    return SparseQP(c, sp.csc_matrix((nz, nz)), Aeq, beq, G, h, lb, ub, nz)
+
+
+@pytest.mark.skipif(backends._hcore is None, reason="scipy's HiGHS bindings not found")
+@pytest.mark.parametrize("seed", range(40))
+def test_direct_highs_matches_linprog(seed: int) -> None:
+    qp = _random_lp(seed)
+    ref = backends._highs_linprog(qp)
+    z = backends._highs(qp)
+    assert ref is not None and z is not None
+    f_ref, f = float(qp.c @ ref), float(qp.c @ z)
+    assert abs(f - f_ref) <= 1e-12 * max(1.0, abs(f_ref)), (f, f_ref)
+    # the same HiGHS build on the same model: the same vertex
+    np.testing.assert_allclose(z, ref, rtol=0, atol=1e-12)
+    assert backends._violation(qp, z) <= 1e-9
+    bad = _random_lp(seed, infeasible=True)
+    assert backends._highs_linprog(bad) is None
+    assert backends._highs(bad) is None
+
+
+@pytest.mark.skipif(backends._hcore is None, reason="scipy's HiGHS bindings not found")
+@pytest.mark.parametrize("seed", range(8))
+def test_highs_backend_is_the_linprog_epigraph_solution(seed: int) -> None:
+    stage, _, _ = _random_window(seed)
+    qp = backends.to_sparse_qp(stage)
+    # the column-wise epigraph builder gives to_sparse_qp's model entry for entry
+    c, A, row_lo, row_up, lb, ub = backends._epigraph_rows(stage)
+    A_ref = sp.vstack([qp.G, qp.Aeq], format="csc")
+    for got, want in [(A.indptr, A_ref.indptr), (A.indices, A_ref.indices), (A.data, A_ref.data)]:
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(c, qp.c)
+    np.testing.assert_array_equal(np.concatenate([qp.h, qp.beq]), row_up)
+    np.testing.assert_array_equal(np.concatenate([np.full(qp.h.size, -np.inf), qp.beq]), row_lo)
+    np.testing.assert_array_equal(np.stack([lb, ub]), np.stack([qp.lb, qp.ub]))
+    ref = backends._highs_linprog(qp)
+    assert ref is not None
+    d = solve_stage(stage, "highs")
+    assert d is not None
+    np.testing.assert_array_equal(d, np.clip(ref[: qp.nd], stage.lb, stage.ub))
+
+
+def test_highs_without_scipy_bindings_goes_through_linprog(monkeypatch: pytest.MonkeyPatch) -> None:
+    stage, _, _ = _random_window(5)
+    direct = solve_stage(stage, "highs")
+    monkeypatch.setattr(backends, "_hcore", None)
+    assert direct is not None
+    via_linprog = solve_stage(stage, "highs")
+    assert via_linprog is not None
+    np.testing.assert_allclose(via_linprog, direct, rtol=0, atol=1e-12)
+    bad = _random_lp(1, infeasible=True)
+    assert backends._highs(bad) is None
+
+
+def test_highs_reports_other_ends_as_solver_errors() -> None:
+    qp = _random_lp(2)
+    unbounded = SparseQP(
+        np.full(qp.c.size, -1.0), qp.P, qp.Aeq[:0], qp.beq[:0], qp.G[:0], qp.h[:0],
+        np.zeros(qp.c.size), np.full(qp.c.size, np.inf), qp.nd,
+    )  # fmt: skip
+    with pytest.raises(SolverError):
+        backends._highs(unbounded)
+    with pytest.raises(SolverError):
+        backends._highs_linprog(unbounded)
+
+
+def test_highs_is_silent_and_solves_windows_side_by_side(capfd: pytest.CaptureFixture[str]) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    stages = [_random_window(seed)[0] for seed in range(12)]
+    one = [solve_stage(st, "highs") for st in stages]
+    with ThreadPoolExecutor(4) as pool:
+        many = list(pool.map(lambda st: solve_stage(st, "highs"), stages * 3))
+    for d, ref in zip(many, one * 3, strict=True):
+        assert d is not None and ref is not None
+        np.testing.assert_array_equal(d, ref)
+    out, err = capfd.readouterr()  # file-descriptor level: HiGHS logs from C++
+    assert out == "" and err == ""
