@@ -243,19 +243,23 @@ def _phase1_reduced(
     N, n = delta.shape
     K = b - a
     r = data.rules
-    lo = np.where(r.hold, 0.0, np.where(r.sign > 0, -r.const, -np.inf))  # (N-1, n)
-    hi = np.where(r.hold, 0.0, np.where(r.sign < 0, -r.const, np.inf))
+    s0, s1 = max(a - 1, 0), min(b, N - 1)  # the steps that touch the window
+    hold, sign, const = r.hold[s0:s1], r.sign[s0:s1], r.const[s0:s1]
+    lo = np.where(hold, 0.0, np.where(sign > 0, -const, -np.inf))  # bounds of the step
+    hi = np.where(hold, 0.0, np.where(sign < 0, -const, np.inf))
     lb = data.lower[a:b].copy()
     ub = data.upper[a:b].copy()
     if a > 0:  # step a-1 from the frozen delta[a-1]
-        lb[0] = np.maximum(lb[0], delta[a - 1] + lo[a - 1])
-        ub[0] = np.minimum(ub[0], delta[a - 1] + hi[a - 1])
+        lb[0] = np.maximum(lb[0], delta[a - 1] + lo[0])
+        ub[0] = np.minimum(ub[0], delta[a - 1] + hi[0])
+        lo, hi = lo[1:], hi[1:]
     if b < N:  # step b-1 to the frozen delta[b]
-        lb[-1] = np.maximum(lb[-1], delta[b] - hi[b - 1])
-        ub[-1] = np.minimum(ub[-1], delta[b] - lo[b - 1])
+        lb[-1] = np.maximum(lb[-1], delta[b] - hi[-1])
+        ub[-1] = np.minimum(ub[-1], delta[b] - lo[-1])
+        lo, hi = lo[:-1], hi[:-1]
     costed = np.zeros(K * n, dtype=bool)
     costed[R.indices[R.data != 0]] = True
-    red = reduce_chains(lo[a : b - 1], hi[a : b - 1], lb, ub, costed.reshape(K, n))
+    red = reduce_chains(lo, hi, lb, ub, costed.reshape(K, n))
     keep = red.kept.reshape(-1)
     v = int(keep.sum())
     lb_r, ub_r = red.lb, red.ub
