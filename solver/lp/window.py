@@ -37,6 +37,9 @@ from solver.lp.fastpath import ReducedRows
 # rule) are nearly always relaxed: phase 1 runs first and decides, instead of an infeasible
 # exact L1 first. Speed only: when phase 1 reaches every target, phase 2 is the exact stage.
 PHASE1_FIRST = 100
+# Point sets this large take their determined variables out of the L1 stages (`_l1_determined`);
+# below, building that costs about what it saves.
+FIX_MIN = 100
 
 
 @dataclass
@@ -174,9 +177,7 @@ def solve_points(
         G, h, H, g = empty, np.zeros(0), empty, np.zeros(0)
     Ept, tpt, row_point = _point_rows(data, idx, data.target[idx])
     if K < PHASE1_FIRST:
-        exact = Stage(K, n, w, None, None, sp.vstack([Ept, H], format="csr"),
-                      np.concatenate([tpt, g]), G, h, lb, ub)  # fmt: skip
-        d = solve_stage(exact, backend)
+        d = _solve_l1(data, idx, Ept, tpt, row_point, G, h, H, g, lb, ub, backend)
         if d is not None:
             return PointsResult("exact", _clip(d, lb, ub).reshape(K, n))
     R, rr = _residual_rows(data, idx)
@@ -196,9 +197,7 @@ def solve_points(
     point_ok = np.ones(K, dtype=bool)
     np.logical_and.at(point_ok, row_point, kept)
     rhs2 = np.where(point_ok[row_point], tpt, reached)
-    Aeq2 = sp.vstack([Ept, H], format="csr")
-    phase2 = Stage(K, n, w, None, None, Aeq2, np.concatenate([rhs2, g]), G, h, lb, ub)
-    d2 = solve_stage(phase2, backend)
+    d2 = _solve_l1(data, idx, Ept, rhs2, row_point, G, h, H, g, lb, ub, backend)
     if d2 is not None and point_ok.all():
         # every target reached: phase 2 was the exact stage itself
         return PointsResult("exact", _clip(d2, lb, ub).reshape(K, n))
@@ -225,6 +224,115 @@ def solve_points(
     if d2 is None:
         return PointsResult("relaxed", p1, p1)
     return PointsResult("relaxed", _clip(d2, lb, ub).reshape(K, n), p1)
+
+
+def _solve_l1(
+    data: PathData,
+    idx: np.ndarray,
+    Ept: sp.csr_matrix,
+    rhs: np.ndarray,
+    row_point: np.ndarray,
+    G: sp.csr_matrix,
+    h: np.ndarray,
+    H: sp.csr_matrix,
+    g: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    backend: str,
+) -> np.ndarray | None:
+    """min weighted 1-norm s.t. Ept d = rhs (the points' reduced rows), G d <= h, H d = g and
+    the bounds: d (K n,), None when infeasible. Large sets first fix their determined points
+    (`_l1_determined`); whatever that cannot settle is left to the whole LP."""
+    K = idx.size
+    n = data.w.size
+    if K >= FIX_MIN:
+        d = _l1_determined(data, idx, Ept, rhs, row_point, G, h, H, g, lb, ub, backend)
+        if d is not None:
+            return d
+    stage = Stage(K, n, np.tile(data.w, K), None, None, sp.vstack([Ept, H], format="csr"),
+                  np.concatenate([rhs, g]), G, h, lb, ub)  # fmt: skip
+    return solve_stage(stage, backend)
+
+
+def _l1_determined(
+    data: PathData,
+    idx: np.ndarray,
+    Ept: sp.csr_matrix,
+    rhs: np.ndarray,
+    row_point: np.ndarray,
+    G: sp.csr_matrix,
+    h: np.ndarray,
+    H: sp.csr_matrix,
+    g: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    backend: str,
+) -> np.ndarray | None:
+    """The L1 stage of `_solve_l1` with the determined variables taken out.
+
+    A point whose reduced rows E_k (rank r_k) reach exactly r_k axes (its nonzero columns: a
+    face-milling point at B = 0 reaches EZ, EB through Z, B only) has those axes' corrections
+    fixed by E_k d_k = rhs_k: solved per point (r_k x r_k), they leave the LP, which keeps the
+    other variables (its other axes, the points that are not determined) with the direction
+    rules, bounds and equalities that still involve them. The same optimum, a smaller LP; None
+    when the fixed values break a rule or bound by more than DIR_TOL, or the LP fails (the
+    caller then solves the whole LP, which decides).
+    """
+    K = idx.size
+    m, n = data.E.shape[1], data.E.shape[2]
+    r = data.rank[idx]
+    cols = np.any(data.A[idx] != 0, axis=1)  # (K, n) the axes each point reaches
+    det = (r == cols.sum(axis=1)) & (r > 0)
+    if not det.any():
+        return None
+    first = np.searchsorted(row_point, row_point)  # rows of a point are consecutive
+    rhs_pt = np.zeros((K, m))
+    rhs_pt[row_point, np.arange(row_point.size) - first] = rhs
+    x = np.zeros((K, n))
+    for rank in np.unique(r[det]).tolist():
+        sel = np.flatnonzero(det & (r == rank))
+        order = np.argsort(~cols[sel], axis=1, kind="stable")[:, :rank]  # reached axes first
+        E = data.E[idx[sel]][:, :rank, :]
+        square = np.take_along_axis(E, order[:, None, :], axis=2)  # (D, rank, rank)
+        x[sel[:, None], order] = np.linalg.solve(square, rhs_pt[sel, :rank, None])[..., 0]
+    fixed = (cols & det[:, None]).reshape(-1)
+    xv = x.reshape(-1)
+    tol = DIR_TOL
+    xf = xv[fixed]
+    if np.any(xf < lb[fixed] - tol * (1.0 + np.abs(lb[fixed]))) or np.any(
+        xf > ub[fixed] + tol * (1.0 + np.abs(ub[fixed]))
+    ):
+        return None
+    free = ~fixed
+    Gf, hf, h_left = _without(G, h, fixed, free, xv)
+    Hf, gf, g_left = _without(H, g, fixed, free, xv)
+    if np.any(h_left < -tol) or np.any(np.abs(g_left) > tol):
+        return None  # the fixed values break a direction rule between them
+    rows = ~det[row_point]
+    Ef, ef, _ = _without(Ept[rows], rhs[rows], fixed, free, xv)
+    v = int(free.sum())
+    stage = Stage(v, 1, np.tile(data.w, K)[free], None, None,
+                  sp.vstack([Ef, Hf], format="csr"), np.concatenate([ef, gf]), Gf, hf,
+                  lb[free], ub[free])  # fmt: skip
+    z = solve_stage(stage, backend)
+    if z is None:
+        return None
+    d = xv.copy()
+    d[free] = z
+    return d
+
+
+def _without(
+    M: sp.csr_matrix, rhs: np.ndarray, fixed: np.ndarray, free: np.ndarray, x: np.ndarray
+) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
+    """Rows M d (relation) rhs with the fixed variables moved to the right-hand side: the rows
+    that keep a free variable (over the free ones) with their rhs, and the rhs left on the rows
+    that lost every variable (relation 0 (relation) rhs_left)."""
+    Mc = M.tocsc()
+    Mf = Mc[:, free].tocsr()
+    r2 = rhs - Mc[:, fixed] @ x[fixed]
+    has = np.diff(Mf.indptr) > 0
+    return Mf[has], r2[has], r2[~has]
 
 
 def _phase1_reduced(

@@ -107,7 +107,7 @@ def _relaxed_path(seed: int) -> tuple[CompensationLP, np.ndarray, np.ndarray]:
     """An idle stretch whose only reaching axis may not reverse (monotone), with an oscillating
     target: the window is relaxed, and most of its variables carry no cost (zero columns)."""
     rng = np.random.default_rng(seed)
-    N, m, n = 90, 2, 4
+    N, m, n = 160, 2, 4
     nominal = np.zeros((N, n))
     nominal[:10, 0] = np.arange(10.0)  # axis 0 moves, then idles (monotone: may creep up)
     nominal[10:, 0] = 9.0
