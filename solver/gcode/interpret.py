@@ -307,6 +307,10 @@ class Interpreter:
         scale = np.array([1.0 if r else self.scale for r in self.rotary])
         pos = run_positions(words, np.array(self.pos), scale, np.array(self.offset),
                             self.incremental)
+        if not self.incremental and np.all(scale == 1.0) and all(o == 0.0 for o in self.offset):
+            # The positions hold the words' values where they are present (v * 1 + 0): the
+            # writer reads them there instead of keeping a second (k, n) copy.
+            words.values = None
         self._flush()
         k = i1 - i0
         first = self.chunk_rows

@@ -44,11 +44,12 @@ _W = 20
 @dataclass(slots=True)
 class RunInfo:
     """Words of a run of k simple lines over n machine axes: `present` (k, n) bool, `values`
-    (k, n) word values in program units (0 where absent); the run's letters and line feeds are
-    tokens t0..t1 of the program's TextScan."""
+    (k, n) word values in program units (0 where absent), or None once they equal the run's
+    positions where present (G90, mm, no offset: the interpreter drops the copy); the run's
+    letters and line feeds are tokens t0..t1 of the program's TextScan."""
 
     present: np.ndarray
-    values: np.ndarray
+    values: np.ndarray | None
     t0: int
     t1: int
 
@@ -120,6 +121,7 @@ def _forward_fill(values: np.ndarray, mask: np.ndarray, initial: float) -> np.nd
 def run_positions(words: RunInfo, start: np.ndarray, scale: np.ndarray, offset: np.ndarray,
                   incremental: bool) -> np.ndarray:
     """(k, n) machine positions of a run from `start` (n,), per-axis `scale` (mm per unit)."""
+    assert words.values is not None
     k, n = words.values.shape
     out = np.empty((k, n))
     last = np.asarray(start, dtype=np.float64)
@@ -242,7 +244,7 @@ def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
         x = d.positions[b.first + r0:b.first + r1]
         cc = corr[r0:r1]
         present = info.present[r0:r1]
-        v = info.values[r0:r1]
+        v = x if info.values is None else info.values[r0:r1]
         if b.incremental:
             total = np.round(((x + cc) / scale - t0) / unit) * unit
             prev_total = np.vstack([before[None, :], total[:-1]])

@@ -140,8 +140,9 @@ class TextScan:
 
     `starts` (lines + 1,) holds the character offset of each line (its ending included in the
     line) and the text length; `simple` (lines,) the simple lines; `tok_pos` / `tok_code` the
-    offsets and classes of the letters (N, G, F, machine axes) and line feeds of the text in
-    order, ending with a line feed at offset len(text) (a sentinel)."""
+    offsets (int32 for a text under 2 GB, else int64) and classes of the letters (N, G, F,
+    machine axes) and line feeds of the text in order, ending with a line feed at offset
+    len(text) (a sentinel)."""
 
     def __init__(self, text: str, axes: tuple[str, ...]) -> None:
         self.text = text
@@ -150,20 +151,30 @@ class TextScan:
         self.buf = buf
         n = len(buf)
         block = 1 << 22  # (no text-sized temporary)
-        nl = np.concatenate([np.zeros(0, dtype=np.int64)] + [
-            np.flatnonzero(buf[i:i + block] == 10) + i for i in range(0, n, block)])
+        # The arrays kept are filled in place, counted first: parts collected and concatenated
+        # would leave their total (tens of MB at 10^6 lines) as freed but unreturned heap.
+        n_nl = sum(int(np.count_nonzero(buf[i:i + block] == 10)) for i in range(0, n, block))
         ends_nl = n > 0 and self.raw[-1] == 10
-        lines = len(nl) + (0 if n == 0 or ends_nl else 1)
+        lines = n_nl + (0 if n == 0 or ends_nl else 1)
         starts = np.empty(lines + 1, dtype=np.int64)
         starts[0] = 0
-        starts[1:len(nl) + 1] = nl + 1
+        at = 1
+        for i in range(0, n, block):
+            nl = np.flatnonzero(buf[i:i + block] == 10)
+            starts[at:at + len(nl)] = nl + (i + 1)
+            at += len(nl)
         starts[-1] = n
         self.starts = starts
         self.lines = lines
         self._cls = _class_table(axes)
+        is_tok = (self._cls >= C_N) | (self._cls == C_LF)
+        # tokens: letters and line feeds, a line feed after a last line without one, the sentinel
+        n_tok = sum(int(np.count_nonzero(is_tok[buf[i:i + block]])) for i in range(0, n, block))
+        n_tok += (1 if lines and not ends_nl else 0) + 1
+        self.tok_pos = np.empty(n_tok, dtype=np.int32 if n < 2**31 - 1 else np.int64)
+        self.tok_code = np.empty(n_tok, dtype=np.uint8)
         simple = np.zeros(lines, dtype=bool)
-        pos_parts: list[np.ndarray] = []
-        code_parts: list[np.ndarray] = []
+        at = 0
         la = 0
         while la < lines:
             a = int(starts[la])
@@ -172,30 +183,28 @@ class TextScan:
             z = int(starts[lz])
             ok, tp, seq = self._chunk(a, z, starts[la:lz] - a, final=z == n and not ends_nl)
             simple[la:lz] = ok
-            pos_parts.append(tp)
-            code_parts.append(seq)
+            self.tok_pos[at:at + len(tp)] = tp
+            self.tok_code[at:at + len(seq)] = seq
+            at += len(tp)
             la = lz
-        pos_parts.append(np.array([n], dtype=np.int64))
-        code_parts.append(np.array([C_LF], dtype=np.uint8))
-        self.tok_pos = np.concatenate(pos_parts)
-        self.tok_code = np.concatenate(code_parts)
+        if at != n_tok - 1:
+            raise AssertionError(f"token count {at} != {n_tok - 1}")  # pragma: no cover
+        self.tok_pos[-1] = n
+        self.tok_code[-1] = C_LF
         self.simple = simple
-        self._starts_list: list[int] | None = None
 
     @property
-    def starts_list(self) -> list[int]:
-        """`starts` as a list of ints."""
-        if self._starts_list is None:
-            self._starts_list = self.starts.tolist()
-        return self._starts_list
+    def start_offsets(self) -> memoryview:
+        """`starts` as a sequence of Python ints (a view: no list of a million ints)."""
+        return self.starts.data
 
     def contents(self) -> Lines:
         """The line contents (without endings), as split_lines gives them."""
-        return Lines(self.text, self.starts_list)
+        return Lines(self.text, self.start_offsets)
 
     def endings(self) -> Lines:
         """The line endings ("\\r\\n", "\\n" or "" for a last line without one)."""
-        return Lines(self.text, self.starts_list, endings=True)
+        return Lines(self.text, self.start_offsets, endings=True)
 
     def token_index(self, offsets: list[int]) -> list[int]:
         """Index of the first token at or after each (sorted) text offset."""
@@ -341,7 +350,7 @@ class Lines(Sequence[str]):
     """Line contents (`endings=False`) or endings of a text, cut on access: what
     solver.gcode.tokens.split_lines gives, without making a million strings up front."""
 
-    def __init__(self, text: str, starts: list[int], endings: bool = False) -> None:
+    def __init__(self, text: str, starts: Sequence[int], endings: bool = False) -> None:
         self._text = text
         self._starts = starts
         self._endings = endings

@@ -177,7 +177,7 @@ class Writer:
         text = scan.text
         if not self.new_lines and not self.regions:
             return text
-        starts = scan.starts_list
+        starts = scan.start_offsets
         events = [(k, k + 1, line + endings[k]) for k, line in sorted(self.new_lines.items())]
         if self.regions:
             events = sorted(events + self.regions)

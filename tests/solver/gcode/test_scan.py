@@ -71,6 +71,15 @@ def test_scan_finds_exactly_the_simple_lines(lines: list[str], end: str, chunk: 
                                                    zip(contents, endings, strict=True)]).tolist()
     assert list(got.contents()) == contents and list(got.endings()) == endings
     assert got.contents()[-1:] == contents[-1:] and got.endings()[::2] == endings[::2]
+    # tokens (filled in place from a count made first): letters of the classes N, G, F and the
+    # axes, line feeds, one after a last line without one, and the sentinel
+    cls = scan._class_table(AX5)
+    raw = scan.text_bytes(text)
+    want_pos = [i for i, c in enumerate(raw) if cls[c] >= scan.C_N or c == 10]
+    want_pos += [len(raw)] * ((1 if raw and raw[-1] != 10 else 0) + 1)
+    assert got.tok_pos.dtype == np.int32 and got.tok_pos.tolist() == want_pos
+    assert got.tok_code.tolist() == [cls[raw[i]] if i < len(raw) else scan.C_LF
+                                     for i in want_pos]
 
 
 @pytest.mark.parametrize("line, simple", [
