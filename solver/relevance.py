@@ -151,12 +151,10 @@ def feature_frames(
 
 def to_feature_frame(R: Array, twist: Array) -> Array:
     """H t for twists (N, 6) or Jacobians (N, 6, n): both halves rotated by R (N, 3, 3)."""
-    if twist.ndim == 2:
-        return np.concatenate(
-            [np.einsum("nij,nj->ni", R, twist[:, :3]), np.einsum("nij,nj->ni", R, twist[:, 3:])],
-            axis=1,
-        )
-    return np.concatenate(
-        [np.einsum("nij,njk->nik", R, twist[:, :3]), np.einsum("nij,njk->nik", R, twist[:, 3:])],
-        axis=1,
-    )
+    # each half is written into the result (no two half-size arrays and a concatenated copy)
+    out = np.empty(np.broadcast_shapes(R.shape[:1], twist.shape[:1]) + twist.shape[1:],
+                   dtype=np.result_type(R, twist))
+    spec = "nij,nj->ni" if twist.ndim == 2 else "nij,njk->nik"
+    np.einsum(spec, R, twist[:, :3], out=out[:, :3])
+    np.einsum(spec, R, twist[:, 3:], out=out[:, 3:])
+    return out
