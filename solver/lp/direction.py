@@ -77,14 +77,18 @@ def _policy_rules(nominal: np.ndarray, policy: str, enabled: bool) -> StepRules:
     if policy == "hold":
         hold = idle
     elif policy == "monotone":
-        idx = np.arange(K)[:, None]
-        prev = np.maximum.accumulate(np.where(moving, idx, -1), axis=0)  # last moving step <= k
-        nxt = np.where(moving, idx, K)[::-1]
-        nxt = np.minimum.accumulate(nxt, axis=0)[::-1]  # first moving step >= k
-        cols = np.broadcast_to(np.arange(n), (K, n))
-        dir_prev = np.where(prev >= 0, np.sign(steps[np.clip(prev, 0, K - 1), cols]), 0.0)
-        dir_next = np.where(nxt < K, np.sign(steps[np.clip(nxt, 0, K - 1), cols]), 0.0)
-        inherit = np.where(dir_prev != 0, dir_prev, dir_next)
+        # per axis on contiguous columns: accumulations down a (K, n) array's columns run at
+        # a fraction of the speed once the arrays outgrow the caches (10^6 points: 1.1 s)
+        idx = np.arange(K)
+        inherit = np.empty((K, n))
+        for i in range(n):
+            mv = np.ascontiguousarray(moving[:, i])
+            sg = np.ascontiguousarray(sign[:, i])
+            prev = np.maximum.accumulate(np.where(mv, idx, -1))  # last moving step <= k
+            nxt = np.minimum.accumulate(np.where(mv, idx, K)[::-1])[::-1]  # first >= k
+            dir_prev = np.where(prev >= 0, sg[np.maximum(prev, 0)], 0.0)
+            dir_next = np.where(nxt < K, sg[np.minimum(nxt, K - 1)], 0.0)
+            inherit[:, i] = np.where(dir_prev != 0, dir_prev, dir_next)
         sign = np.where(idle, inherit, sign)
         hold = idle & (inherit == 0)
     return StepRules(sign=sign, const=const, hold=hold)
