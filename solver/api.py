@@ -301,6 +301,7 @@ def compensate_program(
         prog.line, _line_count(program), operations, [(d.line, d.params) for d in prog.directives]
     )
     known = known_positions(program, machine.axis_names, prog.line)
+    prog.release_scan()  # made again for writing: not held while the points are compensated
     step = None if progress is None else (lambda f: progress(0.1 + 0.7 * f))
     if strategy == "optimized":
         # one solve: the cycle condition enters the LP as hold rules

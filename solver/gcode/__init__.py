@@ -103,12 +103,28 @@ class Program:
         self.directives: list[Directive] = data.directives
         self.passthrough: list[PassedLine] = data.passthrough
         self.units: str = data.units  #: "mm" or "inch", as the program starts
+        self._released: str | None = None  #: the text of a released scan
+
+    def release_scan(self) -> None:
+        """Free the text scan (bytes, token offsets and classes: about 85 MB at 10^6 lines)
+        while the points are compensated; `write` makes it again from the text (the same
+        arrays: a scan depends on the text and the axes only) and frees it after."""
+        if self._data.scan is not None:
+            self._released = self._data.scan.text
+            self._data.scan = None
 
     def write(self, corrections: np.ndarray, provenance: str | None) -> WriteResult:
         """Text with `corrections` ((N, n) mm and degrees, one row per point) applied.
 
         `provenance` (from make_provenance) becomes the new first line, or None for none."""
-        result = write_program(self._data, corrections)
+        if self._released is None:
+            result = write_program(self._data, corrections)
+        else:
+            self._data.scan = TextScan(self._released, self.axes)
+            try:
+                result = write_program(self._data, corrections)
+            finally:
+                self._data.scan = None
         if provenance is not None:
             if "\n" in provenance or "\r" in provenance:
                 raise GcodeError("the provenance comment must be a single line")

@@ -281,3 +281,22 @@ def test_fast_format_matches_format_number() -> None:
             got = [bytes(mat[i, start[i]:]).decode() for i in range(e)]
             want = [format_number(float(u) * 10.0 ** -res, res, like) for u in units.tolist()]
             assert got == want
+
+
+def test_write_after_release_scan_is_the_same() -> None:
+    """Program.release_scan frees the scan while the points are compensated; the write makes it
+    again and gives the same text (runs, line path, G91, inch, G92, no final newline)."""
+    rng = np.random.default_rng(5)
+    v = rng.uniform(-2, 2, size=(40, 5)).round(3)
+    body = [f"G1 X{a:.3f} Y{b:.3f} Z{c:.3f} B{d:.3f} C{e:.3f}" for a, b, c, d, e in v]
+    for head in (["G21 G90 G1 F500"], ["G20 G91 G1 F500"], ["G21 G90 G92 X1 G1 F500"]):
+        text = "\n".join([*head, *body[:20], "(a comment) G1 X1", *body[20:]])
+        prog = read_program(text, AX5)
+        corr = rng.uniform(-1e-3, 1e-3, size=prog.positions.shape)
+        want = prog.write(corr, "(provenance)")
+        prog.release_scan()
+        assert prog._data.scan is None
+        for _ in range(2):  # the scan is made for each write and freed after it
+            got = prog.write(corr, "(provenance)")
+            assert got.text == want.text and got.inserted_words == want.inserted_words
+            assert prog._data.scan is None
