@@ -19,6 +19,7 @@ from solver.errors import OptionsError
 from solver.kinematics import Kinematics
 from solver.machine import Machine
 from solver.relevance import Process, feature_frames, to_feature_frame
+from solver.threads import thread_map
 from solver.transforms import Array
 
 CHUNK = 65536  # points per kinematics batch: bounds the (N, 4, 4) temporaries
@@ -139,15 +140,17 @@ class Outcome:
 def _chunked_twist(k: Kinematics, q_desired: Array, q_command: Array) -> tuple[Array, Array]:
     if len(q_desired) == 0:
         return np.zeros((0, 6)), np.zeros(0, dtype=bool)
-    parts = [k.residual_twist(q_desired[s : s + CHUNK], q_command[s : s + CHUNK])
-             for s in range(0, len(q_desired), CHUNK)]  # fmt: skip
+    parts = thread_map(lambda s: k.residual_twist(q_desired[s : s + CHUNK],
+                                                  q_command[s : s + CHUNK]),
+                       range(0, len(q_desired), CHUNK))  # fmt: skip
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
 def _chunked_jacobian(k: Kinematics, q: Array) -> Array:
     if len(q) == 0:
         return np.zeros((0, 6, len(k.axes)))
-    return np.concatenate([k.jacobian(q[s : s + CHUNK]) for s in range(0, len(q), CHUNK)])
+    return np.concatenate(thread_map(lambda s: k.jacobian(q[s : s + CHUNK]),
+                                     range(0, len(q), CHUNK)))  # fmt: skip
 
 
 def _frames(

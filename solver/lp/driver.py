@@ -20,10 +20,7 @@
 
 from __future__ import annotations
 
-import os
-import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -40,6 +37,7 @@ from solver.lp.problem import (
     validate,
 )
 from solver.lp.window import PathData, PointsResult, solve_points
+from solver.threads import default_threads, thread_map
 
 AT_BOUND_REL = 1e-12
 # Solutions of the general (interior-point) solver are within ~1e-10 of a binding bound; they are
@@ -50,19 +48,6 @@ AT_BOUND_GENERAL = 1e-9
 EDGE_TOL = 1e-8
 # Bound-limited points per block of the general solver (independent points, so any split works).
 BLOCK = 1000
-
-
-def default_threads() -> int:
-    """Repair windows solved side by side: VECOMP_LP_THREADS, else min(4, CPUs). Read at each
-    solve, so a bad value is an OptionsError of that solve, not of importing the package."""
-    env = os.environ.get("VECOMP_LP_THREADS", "").strip()
-    if env:
-        try:
-            return max(1, int(env))
-        except ValueError:
-            raise OptionsError(f"VECOMP_LP_THREADS must be an integer, got {env!r}") from None
-    return max(1, min(4, os.cpu_count() or 1))
-
 
 
 def _windows(
@@ -279,23 +264,13 @@ def _solve_window(
     return solve_points(data, np.arange(a, b), delta, backend, (a, b))
 
 
-_POOLS: dict[int, ThreadPoolExecutor] = {}  # one pool per thread count, kept for the process
-_POOL_LOCK = threading.Lock()
-
-
 def _map_windows(
     fn: Callable[[tuple[int, int]], PointsResult | None],
     windows: list[tuple[int, int]],
     threads: int,
 ) -> list[PointsResult | None]:
     """fn over the windows, in order; on up to `threads` threads when there are several."""
-    if threads <= 1 or len(windows) <= 1:
-        return [fn(w) for w in windows]
-    with _POOL_LOCK:
-        pool = _POOLS.get(threads)
-        if pool is None:
-            pool = _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="vecomp-lp")
-    return list(pool.map(fn, windows))
+    return thread_map(fn, windows, threads)
 
 
 def _repair(

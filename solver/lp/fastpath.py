@@ -32,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from solver.threads import thread_map
+
 # sigma_min / sigma_max lower bound above which full row rank is certified without an SVD.
 # Well above rank_tol (1e-9) so that rounding in det(M M^T) cannot certify a singular point.
 CERTIFY_RATIO = 1e-5
@@ -291,28 +293,35 @@ def factorize(
     maps: list[np.ndarray] = []
     yscs: list[np.ndarray] = []
     sels: list[np.ndarray] = []
-    for code, members in _pattern_groups(pattern):
-        rows = _pattern_rows(code, m)
-        if rows.size == 0:
-            continue  # nothing reachable: delta = 0, rank 0
-        for start in range(0, members.size, CHUNK):
-            sel = members[start : start + CHUNK]
-            As = A[sel] if rows.size == m else A[sel][:, rows]
-            rk, cert, e, T, ysc, chosen = _factor_chunk(As, S[rows], w, rank_tol, sigma_floor)
-            rank[sel] = rk
-            if not cert.all():
-                u = int((~cert).sum())
-                pad = np.zeros((u, m, n))
-                pad[:, : rows.size] = e
-                tmap = np.zeros((u, m, m))
-                tmap[:, : rows.size, rows] = T
-                ys = np.ones((u, m))
-                ys[:, : rows.size] = ysc
-                special.append(sel[~cert])
-                special_rows.append(pad)
-                maps.append(tmap)
-                yscs.append(ys)
-                sels.append(chosen)
+    tasks = [
+        (rows, members[start : start + CHUNK])
+        for code, members in _pattern_groups(pattern)
+        if (rows := _pattern_rows(code, m)).size  # no row: nothing reachable, rank 0
+        for start in range(0, members.size, CHUNK)
+    ]
+
+    def one(task: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, ...]:
+        rows, sel = task
+        As = A[sel] if rows.size == m else A[sel][:, rows]
+        return _factor_chunk(As, S[rows], w, rank_tol, sigma_floor)
+
+    for (rows, sel), (rk, cert, e, T, ysc, chosen) in zip(
+        tasks, thread_map(one, tasks), strict=True
+    ):
+        rank[sel] = rk
+        if not cert.all():
+            u = int((~cert).sum())
+            pad = np.zeros((u, m, n))
+            pad[:, : rows.size] = e
+            tmap = np.zeros((u, m, m))
+            tmap[:, : rows.size, rows] = T
+            ys = np.ones((u, m))
+            ys[:, : rows.size] = ysc
+            special.append(sel[~cert])
+            special_rows.append(pad)
+            maps.append(tmap)
+            yscs.append(ys)
+            sels.append(chosen)
     if special:
         idx = np.concatenate(special)
         order = np.argsort(idx)
@@ -357,6 +366,8 @@ def solve_factored(
     # certified points: E_k = (S A_k)[rows], f_k = (S b_k)[rows], packed to the front
     is_special = np.zeros(N, dtype=bool)
     is_special[fac.special] = True
+    # batches (points, rows or rank, kind), solved side by side
+    jobs: list[tuple[np.ndarray, np.ndarray | int, bool]] = []
     for code, members in _pattern_groups(fac.pattern):
         rows = _pattern_rows(code, m)
         if rows.size == 0:
@@ -365,10 +376,8 @@ def solve_factored(
             f[members] = 0.0
             f[members, : rows.size] = Sb[members][:, rows]
         members = members[want[members] & ~is_special[members]]
-        for start in range(0, members.size, CHUNK):
-            sel = members[start : start + CHUNK]
-            M = (S[rows][None, :, None] * A[sel][:, rows]) / w[None, None, :]
-            y[sel], _ = best_basic(M, Sb[sel][:, rows])
+        jobs += [(members[s : s + CHUNK], rows, True) for s in range(0, members.size, CHUNK)]
+    fs = np.zeros((0, m))
     if fac.special.size:
         fs = np.einsum("kij,kj->ki", fac.rhs_map, Sb[fac.special])
         f[fac.special] = fs
@@ -378,10 +387,20 @@ def solve_factored(
             if r == 0:
                 continue  # nothing reachable: delta = 0 is the least-1-norm least-squares point
             grp = np.flatnonzero(sp_want & (rk == r))
-            for start in range(0, grp.size, CHUNK):
-                g = grp[start : start + CHUNK]
-                Mr = fac.E.special_rows[g, :r] / (fac.ysc[g, :r, None] * w[None, None, :])
-                y[fac.special[g]], _ = best_basic(Mr, fs[g, :r] / fac.ysc[g, :r])
+            jobs += [(grp[s : s + CHUNK], r, False) for s in range(0, grp.size, CHUNK)]
+
+    def one(job: tuple[np.ndarray, np.ndarray | int, bool]) -> np.ndarray:
+        sel, rows, certified = job
+        if certified:  # E_k = (S A_k)[rows]: the y-system is M = S A / w on those rows
+            assert isinstance(rows, np.ndarray)
+            M = (S[rows][None, :, None] * A[sel][:, rows]) / w[None, None, :]
+            return best_basic(M, Sb[sel][:, rows])[0]
+        r = int(rows)  # uncertified: sel indexes fac.special; their stored rank-r systems
+        Mr = fac.E.special_rows[sel, :r] / (fac.ysc[sel, :r, None] * w[None, None, :])
+        return best_basic(Mr, fs[sel, :r] / fac.ysc[sel, :r])[0]
+
+    for (sel, _, certified), ys in zip(jobs, thread_map(one, jobs), strict=True):
+        y[sel if certified else fac.special[sel]] = ys
     return FastResult(delta=y / w[None, :], rank=fac.rank, E=fac.E, f=f)
 
 

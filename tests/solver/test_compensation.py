@@ -249,3 +249,29 @@ def test_axes_that_never_move_get_no_correction_unless_free() -> None:
                              make_settings(m, idle_axes="free"))
     assert np.max(np.abs(free.correction[:, 3:])) > 1e-6
     assert not free.flags["uncompensable"].any()
+
+
+def test_the_outcome_does_not_depend_on_the_thread_count(monkeypatch: pytest.MonkeyPatch) -> None:
+    import solver.compensation as comp
+    import solver.lp.fastpath as fp
+
+    # small batches, so kinematics and fast path split into many pieces to share out
+    monkeypatch.setattr(comp, "CHUNK", 37)
+    monkeypatch.setattr(fp, "CHUNK", 29)
+    m = machine_from_dict(demo_dict())
+    n = 300
+    t = np.linspace(0, 1, n)
+    cmd = _path(n)
+    cmd[:, 0] = 100 + 0.02 * np.sin(40 * t)  # reversing X: the repair has windows to solve
+    cmd[:, 2] = -200.0
+    outs = []
+    for threads in ("1", "2"):
+        monkeypatch.setenv("VECOMP_LP_THREADS", threads)
+        outs.append(compensate_points(m, cmd, [FACE, ALL], (np.arange(n) // 50) % 2,
+                                      "optimized", make_settings(m)))  # fmt: skip
+    one, two = outs
+    np.testing.assert_array_equal(one.correction, two.correction)
+    np.testing.assert_array_equal(one.residual, two.residual)
+    for name in one.flags:
+        np.testing.assert_array_equal(one.flags[name], two.flags[name])
+    assert one.flags["reversal_held"].any()

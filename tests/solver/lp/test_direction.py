@@ -269,8 +269,8 @@ def _random_window_case(
     upper[rng.random((N, n)) < 0.1] = np.inf
     delta = _dyadic(rng, (N, n), 12)
     # windows at the start, at the end, the whole path, single points (K >= 1, as the driver's)
-    a = int(rng.choice([0, rng.integers(0, N)]))
-    b = int(rng.choice([N, a + 1, rng.integers(a + 1, N + 1)]))
+    a = int(rng.choice([0, int(rng.integers(0, N))]))
+    b = int(rng.choice([N, a + 1, int(rng.integers(a + 1, N + 1))]))
     return rules, lower, upper, delta, a, b
 
 

@@ -286,3 +286,23 @@ def test_a_solve_given_the_factorization_is_the_same_solve() -> None:
         solve(p, sigma_floor=0.01, factor=fac)  # another floor
     with pytest.raises(OptionsError):
         solve(replace(p, weights=p.weights * 2), sigma_floor=0.05, factor=fac)
+
+
+def test_the_fast_path_does_not_depend_on_the_thread_count(monkeypatch: pytest.MonkeyPatch) -> None:
+    import solver.lp.fastpath as fp
+    from solver.lp.fastpath import factorize, solve_factored
+
+    monkeypatch.setattr(fp, "CHUNK", 64)  # many batches to share out
+    rng = np.random.default_rng(24)
+    A, b, S, w = _mixed_points(rng, 1000)
+    runs = []
+    for threads in ("1", "3"):
+        monkeypatch.setenv("VECOMP_LP_THREADS", threads)
+        fac = factorize(A, S, w, sigma_floor=0.05)
+        runs.append((fac, solve_factored(fac, b)))
+    (f1, r1), (f3, r3) = runs
+    np.testing.assert_array_equal(f1.rank, f3.rank)
+    np.testing.assert_array_equal(f1.special, f3.special)
+    np.testing.assert_array_equal(f1.rhs_map, f3.rhs_map)
+    np.testing.assert_array_equal(r1.delta, r3.delta)
+    np.testing.assert_array_equal(r1.f, r3.f)
