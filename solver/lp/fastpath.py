@@ -46,13 +46,15 @@ CHUNK = 16384
 
 
 class ReducedRows:
-    """E (N, m, n) of a FastResult without storing it for every point.
+    """E (N, m, n) of a FastResult without storing it for any point.
 
     Each point's system is solved on its nonzero rows only (`pattern`, a bit mask per point: a
     process' unused rows are zero), and E_k lists the reduced rows first. A point whose system
-    has certified full row rank has E_k = (S A_k)[its rows], built from A when asked for; only
-    the others (SVD-reduced or row-selected) are stored. Indexing with an int array gives
-    (K, m, n).
+    has certified full row rank has E_k = (S A_k)[its rows]; the others (SVD-reduced or
+    row-selected) have E_k = T_k (S A_k) with their map T_k (m, m) from S b to the reduced
+    right-hand side (U_r^T for an SVD-reduced point: Sigma_r V_r^T W = U_r^T S A; a selection
+    for a row-selected one). Both are built from A when asked for. Indexing with an int array
+    gives (K, m, n).
     """
 
     def __init__(
@@ -61,22 +63,23 @@ class ReducedRows:
         S: np.ndarray,
         pattern: np.ndarray,
         special: np.ndarray,
-        rows: np.ndarray,
+        maps: np.ndarray,
     ):
         self._A, self._S, self._pattern = A, S, pattern
         self._special = special  # sorted point indices
-        self._rows = rows  # (len(special), m, n)
+        self._maps = maps  # (len(special), m, m)
         self.shape = A.shape
 
     @property
     def special(self) -> np.ndarray:
-        """(Ns,) sorted indices of the points whose rows are stored."""
+        """(Ns,) sorted indices of the points with a map."""
         return self._special
 
-    @property
-    def special_rows(self) -> np.ndarray:
-        """(Ns, m, n) their stored rows."""
-        return self._rows
+    def special_rows(self, pos: np.ndarray) -> np.ndarray:
+        """(len(pos), m, n) the rows of the special points special[pos]."""
+        SA = self._S[None, :, None] * self._A[self._special[pos]]
+        out: np.ndarray = np.einsum("kij,kjn->kin", self._maps[pos], SA)
+        return out
 
     def __getitem__(self, idx: np.ndarray) -> np.ndarray:
         idx = np.asarray(idx)
@@ -91,7 +94,7 @@ class ReducedRows:
             pos = np.searchsorted(self._special, idx)
             pos_c = np.minimum(pos, self._special.size - 1)
             hit = self._special[pos_c] == idx
-            out[hit] = self._rows[pos_c[hit]]
+            out[hit] = self.special_rows(pos_c[hit])
         return out
 
 
@@ -281,7 +284,7 @@ def factorize(
 ) -> Factorization:
     """Rank, reduced rows and right-hand-side maps of every point of A (N, m, n); see
     `fast_path` for the arguments."""
-    N, m, n = A.shape
+    N, m, _ = A.shape
     S = np.asarray(row_scale, dtype=float)
     w = np.asarray(weights, dtype=float)
     rank = np.zeros(N, dtype=np.intp)
@@ -289,7 +292,6 @@ def factorize(
     # (face milling: 3 rows, so m <= n and the certified enumeration, not 6 and the SVD)
     pattern = (np.any(A != 0, axis=2) * (1 << np.arange(m))[None, :]).sum(axis=1)
     special: list[np.ndarray] = []
-    special_rows: list[np.ndarray] = []
     maps: list[np.ndarray] = []
     yscs: list[np.ndarray] = []
     sels: list[np.ndarray] = []
@@ -305,20 +307,17 @@ def factorize(
         As = A[sel] if rows.size == m else A[sel][:, rows]
         return _factor_chunk(As, S[rows], w, rank_tol, sigma_floor)
 
-    for (rows, sel), (rk, cert, e, T, ysc, chosen) in zip(
+    for (rows, sel), (rk, cert, T, ysc, chosen) in zip(
         tasks, thread_map(one, tasks), strict=True
     ):
         rank[sel] = rk
         if not cert.all():
             u = int((~cert).sum())
-            pad = np.zeros((u, m, n))
-            pad[:, : rows.size] = e
             tmap = np.zeros((u, m, m))
             tmap[:, : rows.size, rows] = T
             ys = np.ones((u, m))
             ys[:, : rows.size] = ysc
             special.append(sel[~cert])
-            special_rows.append(pad)
             maps.append(tmap)
             yscs.append(ys)
             sels.append(chosen)
@@ -326,17 +325,15 @@ def factorize(
         idx = np.concatenate(special)
         order = np.argsort(idx)
         idx = idx[order]
-        rows_all = np.concatenate(special_rows)[order]
         rhs_map = np.concatenate(maps)[order]
         ysc_all = np.concatenate(yscs)[order]
         selected = np.concatenate(sels)[order]
     else:
         idx = np.zeros(0, dtype=np.intp)
-        rows_all = np.zeros((0, m, n))
         rhs_map = np.zeros((0, m, m))
         ysc_all = np.zeros((0, m))
         selected = np.zeros(0, dtype=bool)
-    E = ReducedRows(A, S, pattern, idx, rows_all)
+    E = ReducedRows(A, S, pattern, idx, rhs_map)
     return Factorization(A, S, w, float(rank_tol), float(sigma_floor), pattern, rank, E,
                          rhs_map, ysc_all, selected)  # fmt: skip
 
@@ -396,7 +393,7 @@ def solve_factored(
             M = (S[rows][None, :, None] * A[sel][:, rows]) / w[None, None, :]
             return best_basic(M, Sb[sel][:, rows])[0]
         r = int(rows)  # uncertified: sel indexes fac.special; their stored rank-r systems
-        Mr = fac.E.special_rows[sel, :r] / (fac.ysc[sel, :r, None] * w[None, None, :])
+        Mr = fac.E.special_rows(sel)[:, :r] / (fac.ysc[sel, :r, None] * w[None, None, :])
         return best_basic(Mr, fs[sel, :r] / fac.ysc[sel, :r])[0]
 
     for (sel, _, certified), ys in zip(jobs, thread_map(one, jobs), strict=True):
@@ -441,9 +438,9 @@ def _factor_chunk(
     w: np.ndarray,
     rank_tol: float,
     sigma_floor: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Rank (G,), certified (G,) of a chunk, and for its uncertified points (U of them) the
-    reduced rows E (U, m, n), the map T (U, m, m) from S b to f, the scale ysc (U, m) of
+    map T (U, m, m) from S b to f (their reduced rows are T S A), the scale ysc (U, m) of
     their y-system right-hand side c = f / ysc, and (U,) which of them are row-selected."""
     G, m, n = A.shape
     SA = S[None, :, None] * A
@@ -460,12 +457,11 @@ def _factor_chunk(
         rank[certified] = m
     rest = np.flatnonzero(~certified)
     U_ = rest.size
-    E = np.zeros((U_, m, n))
     T = np.zeros((U_, m, m))
     ysc = np.ones((U_, m))
     chosen = np.zeros(U_, dtype=bool)
     if U_:
-        U, s, Vh = np.linalg.svd(M[rest], full_matrices=False)  # (R, m, k), (R, k), (R, k, n)
+        U, s, _ = np.linalg.svd(M[rest], full_matrices=False)  # (R, m, k), (R, k), (R, k, n)
         smax = s[:, :1]
         rk = np.sum(s > np.maximum(rank_tol * smax, sigma_floor), axis=1) * (smax[:, 0] > 0)
         rank[rest] = rk
@@ -487,7 +483,6 @@ def _factor_chunk(
                 if ok.any():
                     u_ok = cand[ok]
                     rows_ok = sub[ok]
-                    E[u_ok, :r, :] = np.take_along_axis(SA[rest[u_ok]], rows_ok[:, :, None], axis=1)
                     T[u_ok[:, None], np.arange(r)[None, :], rows_ok] = 1.0
                     chosen[u_ok] = True
                 grp = grp.copy()
@@ -495,11 +490,10 @@ def _factor_chunk(
             u = np.flatnonzero(grp)
             if not u.size:
                 continue
-            # E = Sigma_r V_r^T W: rows of the reduced system in delta (not y) coordinates.
-            E[u, :r, :] = s[u, :r, None] * Vh[u, :r, :] * w[None, None, :]
+            # the reduced rows Sigma_r V_r^T W = U_r^T S A (delta coordinates) follow from T
             T[u, :r, :] = np.swapaxes(U[u, :, :r], 1, 2)
             ysc[u, :r] = s[u, :r]
-    return rank, certified, E, T, ysc, chosen
+    return rank, certified, T, ysc, chosen
 
 
 def _gram_det(M: np.ndarray) -> np.ndarray:
