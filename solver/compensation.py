@@ -243,10 +243,14 @@ def compensate_points(
     # Imposed corrections V are taken out of the unknowns: delta = delta_free + V, the LP sees
     # zero columns and zero-width bounds there, and nominal + V so its direction rules act on
     # the commands that will be written.
-    imposed = np.full_like(q0, np.nan) if fixed is None else np.asarray(fixed, dtype=float)
-    is_fixed = np.isfinite(imposed)
-    imposed = np.where(is_fixed, imposed, 0.0) * machine.to_internal()
-    imposed[unknown] = 0.0
+    if fixed is None:
+        is_fixed = np.zeros(q0.shape, dtype=bool)
+        imposed = np.zeros((1, q0.shape[1]))  # broadcast: no (N, n) array of zeros
+    else:
+        imposed = np.asarray(fixed, dtype=float)
+        is_fixed = np.isfinite(imposed)
+        imposed = np.where(is_fixed, imposed, 0.0) * machine.to_internal()
+        imposed[unknown] = 0.0
     lower[is_fixed] = 0.0
     upper[is_fixed] = 0.0
     delta = np.zeros_like(q0)  # the free part; the correction is delta + imposed
@@ -329,6 +333,8 @@ def compensate_points(
                 sol.reversal_held[same] = reversal_held[same]
                 sol.general[same] = general[same]
             status, reversal_held, general = sol.status, sol.reversal_held, sol.general
+            left = np.abs(sol.residual) > tol[rows]  # the components the LP leaves
+            del sol  # its arrays are not needed while the next step solves
         else:
             # the seed's regular compensation: Gauss-Newton, Jacobian at the current commands
             if iterations > 1:
@@ -355,7 +361,6 @@ def compensate_points(
             # what they are. A constrained point's relaxed optimum need not be unique (a face
             # of the LP), so a step criterion would chase an interior-point solver's choice of
             # vertex.
-            left = np.abs(sol.residual) > tol[rows]
             near = np.abs(residual_f[:, rows]) * relevant[:, rows] <= tol[rows]
             reached = np.all(left | near, axis=1)
             settled = (status == lp.problem.STATUS_CONSTRAINED) | (

@@ -33,7 +33,8 @@ DIR_TOL = 1e-9
 
 @dataclass(frozen=True)
 class StepRules:
-    """Per-step rules. sign, const: (N-1, n) float; hold: (N-1, n) bool."""
+    """Per-step rules. sign: (N-1, n) int8 in {-1, 0, 1}; const: (N-1, n) float (mm or rad);
+    hold: (N-1, n) bool."""
 
     sign: np.ndarray
     const: np.ndarray
@@ -57,7 +58,7 @@ def step_rules(
         return rules
     extra = np.asarray(hold_steps, dtype=bool)
     return StepRules(
-        sign=np.where(extra, 0.0, rules.sign),
+        sign=np.where(extra, 0, rules.sign).astype(np.int8),
         const=np.where(extra, 0.0, rules.const),
         hold=rules.hold | extra,
     )
@@ -68,9 +69,10 @@ def _policy_rules(nominal: np.ndarray, policy: str, enabled: bool) -> StepRules:
     K, n = steps.shape
     if not enabled or K == 0:
         z = np.zeros((K, n))
-        return StepRules(sign=z, const=z.copy(), hold=np.zeros((K, n), dtype=bool))
+        return StepRules(sign=np.zeros((K, n), dtype=np.int8), const=z,
+                         hold=np.zeros((K, n), dtype=bool))  # fmt: skip
     moving = np.abs(steps) > IDLE_EPS
-    sign = np.where(moving, np.sign(steps), 0.0)
+    sign = np.where(moving, np.sign(steps), 0.0).astype(np.int8)
     const = np.where(moving, steps, 0.0)
     hold = np.zeros((K, n), dtype=bool)
     idle = ~moving
@@ -80,16 +82,16 @@ def _policy_rules(nominal: np.ndarray, policy: str, enabled: bool) -> StepRules:
         # per axis on contiguous columns: accumulations down a (K, n) array's columns run at
         # a fraction of the speed once the arrays outgrow the caches (10^6 points: 1.1 s)
         idx = np.arange(K)
-        inherit = np.empty((K, n))
+        inherit = np.empty((K, n), dtype=np.int8)
         for i in range(n):
             mv = np.ascontiguousarray(moving[:, i])
             sg = np.ascontiguousarray(sign[:, i])
             prev = np.maximum.accumulate(np.where(mv, idx, -1))  # last moving step <= k
             nxt = np.minimum.accumulate(np.where(mv, idx, K)[::-1])[::-1]  # first >= k
-            dir_prev = np.where(prev >= 0, sg[np.maximum(prev, 0)], 0.0)
-            dir_next = np.where(nxt < K, sg[np.minimum(nxt, K - 1)], 0.0)
+            dir_prev = np.where(prev >= 0, sg[np.maximum(prev, 0)], 0)
+            dir_next = np.where(nxt < K, sg[np.minimum(nxt, K - 1)], 0)
             inherit[:, i] = np.where(dir_prev != 0, dir_prev, dir_next)
-        sign = np.where(idle, inherit, sign)
+        sign = np.where(idle, inherit, sign).astype(np.int8)
         hold = idle & (inherit == 0)
     return StepRules(sign=sign, const=const, hold=hold)
 

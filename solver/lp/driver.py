@@ -184,7 +184,8 @@ def solve(
     certified[factor.special] = False
     fast = solve_factored(factor, p.b, ~(kept & certified))
     delta = fast.delta
-    res_free = np.einsum("kij,kj->ki", p.A, delta) - p.b  # the unconstrained minimal residual
+    res_free = np.einsum("kij,kj->ki", p.A, delta)  # the unconstrained minimal residual
+    res_free -= p.b
     if keep is not None:
         skip = np.flatnonzero(kept & certified)
         res_free[skip] = free_residual(factor, p.b, skip)
@@ -195,16 +196,14 @@ def solve(
     tau = max(1e-3 * float(scaled_tol.min()), 1e-12)
     data = PathData(
         A=p.A, b=p.b, S=p.row_scale, w=p.weights, lower=p.lower, upper=p.upper,
-        E=fast.E, target=fast.f.copy(), rank=fast.rank,
+        E=fast.E, target=fast.f, rank=fast.rank,
         rules=direction.step_rules(p.nominal, p.idle_policy, p.direction_constraints,
                                    p.hold_steps), tau=tau,
     )  # fmt: skip
 
     # Bounds: a tiny overshoot of a basic solution is rounding, anything more binds.
-    slack_lo = AT_BOUND_REL * np.maximum(1.0, np.abs(p.lower))
-    slack_up = AT_BOUND_REL * np.maximum(1.0, np.abs(p.upper))
-    out = np.any((delta < p.lower - slack_lo) | (delta > p.upper + slack_up), axis=1) & ~kept
-    delta = np.clip(delta, p.lower, p.upper)
+    out = _beyond_bounds(delta, p.lower, p.upper) & ~kept
+    np.clip(delta, p.lower, p.upper, out=delta)
     # Independent points: solved in blocks (one sparse problem each) to keep them small.
     for chunk in np.array_split(np.flatnonzero(out), -(-int(out.sum()) // BLOCK) or 1):
         if not chunk.size:
@@ -228,19 +227,18 @@ def solve(
         touch[1:] |= act
         held = repaired & touch
 
-    residual = np.einsum("kij,kj->ki", p.A, delta) - p.b
+    residual = np.einsum("kij,kj->ki", p.A, delta)
+    residual -= p.b
     ok = np.all(np.abs(residual) <= p.row_tol, axis=1)
+    gap = np.subtract(residual, res_free, out=res_free)  # res_free is not needed after this
     singular = (fast.rank < m) & np.all(
-        np.abs(residual - res_free) <= np.maximum(p.row_tol, 1e-12), axis=1
+        np.abs(gap, out=gap) <= np.maximum(p.row_tol, 1e-12), axis=1
     )
+    del gap, res_free
     status = np.where(
         ok, STATUS_COMPENSATED, np.where(singular, STATUS_SINGULAR, STATUS_CONSTRAINED)
     )
-    rel = np.where(general[:, None], AT_BOUND_GENERAL, AT_BOUND_REL)
-    width = p.upper - p.lower
-    at_lo = np.abs(delta - p.lower) <= rel * np.maximum(1.0, np.abs(p.lower))
-    at_up = np.abs(delta - p.upper) <= rel * np.maximum(1.0, np.abs(p.upper))
-    at_bound = (at_lo | at_up) & (width > 0)
+    at_bound = _at_bound(delta, p.lower, p.upper, general)
     return LPSolution(
         delta=delta,
         residual=residual,
@@ -249,6 +247,37 @@ def solve(
         reversal_held=held,
         general=general,
     )
+
+
+# Rows per batch of the bound checks: their temporaries stay small on long paths.
+ROWS = 65536
+
+
+def _beyond_bounds(delta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """(N,) points with a correction outside its bounds by more than rounding
+    (AT_BOUND_REL relative to max(1, |bound|)); delta, lower, upper (N, n)."""
+    out = np.zeros(delta.shape[0], dtype=bool)
+    for s in range(0, delta.shape[0], ROWS):
+        d, lo, up = delta[s : s + ROWS], lower[s : s + ROWS], upper[s : s + ROWS]
+        slack_lo = AT_BOUND_REL * np.maximum(1.0, np.abs(lo))
+        slack_up = AT_BOUND_REL * np.maximum(1.0, np.abs(up))
+        out[s : s + ROWS] = np.any((d < lo - slack_lo) | (d > up + slack_up), axis=1)
+    return out
+
+
+def _at_bound(
+    delta: np.ndarray, lower: np.ndarray, upper: np.ndarray, general: np.ndarray
+) -> np.ndarray:
+    """(N, n) corrections at a bound of nonzero width: within AT_BOUND_REL (basic solutions)
+    or AT_BOUND_GENERAL (general-solver points, general (N,)) relative to max(1, |bound|)."""
+    at = np.zeros(delta.shape, dtype=bool)
+    for s in range(0, delta.shape[0], ROWS):
+        d, lo, up = delta[s : s + ROWS], lower[s : s + ROWS], upper[s : s + ROWS]
+        rel = np.where(general[s : s + ROWS, None], AT_BOUND_GENERAL, AT_BOUND_REL)
+        at_lo = np.abs(d - lo) <= rel * np.maximum(1.0, np.abs(lo))
+        at_up = np.abs(d - up) <= rel * np.maximum(1.0, np.abs(up))
+        at[s : s + ROWS] = (at_lo | at_up) & (up - lo > 0)
+    return at
 
 
 def _solve_window(
