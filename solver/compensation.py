@@ -319,6 +319,7 @@ def compensate_points(
             if iterations > 1:
                 keep = np.where(_kept(done, general)[:, None], np.clip(delta, lower, upper),
                                 np.nan)  # fmt: skip
+            del residual  # recomputed after the step (memory: not held while it solves)
             # compensability: a direction that needs over ratio_threshold times its (scaled)
             # size in weighted correction is flagged singular and left, never forced
             sol = lp.solve(

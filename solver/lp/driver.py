@@ -158,7 +158,7 @@ def solve(
     if threads < 1:
         raise OptionsError("threads must be >= 1")
     p = validate(problem)
-    N, m, n = p.A.shape
+    N, _, n = p.A.shape
     if factor is None:
         factor = factorize(p.A, p.row_scale, p.weights, rank_tol, sigma_floor)
     elif not (
@@ -184,11 +184,11 @@ def solve(
     certified[factor.special] = False
     fast = solve_factored(factor, p.b, ~(kept & certified))
     delta = fast.delta
-    res_free = np.einsum("kij,kj->ki", p.A, delta)  # the unconstrained minimal residual
-    res_free -= p.b
+    # the unconstrained minimal residual of the uncertified points (certified ones have a
+    # closed form, `free_residual`), for telling singular from constrained at the end
+    sp = factor.special
+    res_free_sp = np.einsum("kij,kj->ki", p.A[sp], delta[sp]) - p.b[sp]
     if keep is not None:
-        skip = np.flatnonzero(kept & certified)
-        res_free[skip] = free_residual(factor, p.b, skip)
         delta[kept] = keep[kept]
     general = np.zeros(N, dtype=bool)
     held = np.zeros(N, dtype=bool)
@@ -230,11 +230,8 @@ def solve(
     residual = np.einsum("kij,kj->ki", p.A, delta)
     residual -= p.b
     ok = np.all(np.abs(residual) <= p.row_tol, axis=1)
-    gap = np.subtract(residual, res_free, out=res_free)  # res_free is not needed after this
-    singular = (fast.rank < m) & np.all(
-        np.abs(gap, out=gap) <= np.maximum(p.row_tol, 1e-12), axis=1
-    )
-    del gap, res_free
+    singular = _singular(factor, p.b, residual, res_free_sp, np.maximum(p.row_tol, 1e-12))
+    del res_free_sp
     status = np.where(
         ok, STATUS_COMPENSATED, np.where(singular, STATUS_SINGULAR, STATUS_CONSTRAINED)
     )
@@ -262,6 +259,30 @@ def _beyond_bounds(delta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> n
         slack_lo = AT_BOUND_REL * np.maximum(1.0, np.abs(lo))
         slack_up = AT_BOUND_REL * np.maximum(1.0, np.abs(up))
         out[s : s + ROWS] = np.any((d < lo - slack_lo) | (d > up + slack_up), axis=1)
+    return out
+
+
+def _singular(
+    factor: Factorization,
+    b: np.ndarray,
+    residual: np.ndarray,
+    res_free_sp: np.ndarray,
+    tol: np.ndarray,
+) -> np.ndarray:
+    """(N,) rank-deficient points whose residual (N, m) is the one they leave on their own
+    (within tol (m,)): what is left is their singular directions, not a constraint.
+    res_free_sp: (Ns, m) that residual of the uncertified points factor.special."""
+    N, m = residual.shape
+    out = np.zeros(N, dtype=bool)
+    certified = np.ones(N, dtype=bool)
+    certified[factor.special] = False
+    cand = np.flatnonzero(certified & (factor.rank < m))
+    for s in range(0, cand.size, ROWS):
+        c = cand[s : s + ROWS]
+        gap = np.abs(residual[c] - free_residual(factor, b, c))
+        out[c] = np.all(gap <= tol, axis=1)
+    sp = factor.special
+    out[sp] = (factor.rank[sp] < m) & np.all(np.abs(residual[sp] - res_free_sp) <= tol, axis=1)
     return out
 
 

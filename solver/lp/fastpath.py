@@ -409,8 +409,10 @@ def free_residual(fac: Factorization, b: np.ndarray, idx: np.ndarray) -> np.ndar
     Raises ValueError if idx holds an uncertified point."""
     idx = np.asarray(idx, dtype=np.intp)
     m = fac.A.shape[1]
-    if fac.special.size and np.isin(idx, fac.special).any():
-        raise ValueError("free_residual of an uncertified point: solve it instead")
+    if fac.special.size:
+        pos = np.minimum(np.searchsorted(fac.special, idx), fac.special.size - 1)
+        if np.any(fac.special[pos] == idx):
+            raise ValueError("free_residual of an uncertified point: solve it instead")
     bits = (fac.pattern[idx][:, None] >> np.arange(m)[None, :]) & 1
     out: np.ndarray = -b[idx] * (1 - bits)
     return out
