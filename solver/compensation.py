@@ -153,23 +153,42 @@ def _chunked_jacobian(k: Kinematics, q: Array) -> Array:
                                      range(0, len(q), CHUNK)))  # fmt: skip
 
 
+@dataclass(frozen=True)
+class FeatureFrames:
+    """Feature-frame rotations of the points: R (M, 3, 3) at the points idx (M,) whose process
+    has its own frame (a cone axis, the feed direction); the identity (the tool frame)
+    everywhere else, which is not stored."""
+
+    idx: Array
+    R: Array
+
+    def apply(self, x: Array, in_place: bool = False) -> Array:
+        """H x for twists (N, 6) or Jacobians (N, 6, n): both halves rotated (a new array, or
+        x itself with in_place)."""
+        out = x if in_place else np.array(x, dtype=float, copy=True)
+        if self.idx.size:
+            out[self.idx] = to_feature_frame(self.R, x[self.idx])
+        return out
+
+
 def _frames(
     k: Kinematics, q: Array, processes: Sequence[Process], index: Array
-) -> Array:
-    """Feature-frame rotations (N, 3, 3) of each point's process."""
-    n_pts = len(q)
-    R = np.broadcast_to(np.eye(3), (n_pts, 3, 3)).copy()
+) -> FeatureFrames:
+    """Feature frames of each point's process (nominal poses only where a frame needs them)."""
     special = [i for i, p in enumerate(processes) if p.cone_axis is not None or p.feed_frame]
-    if not special:
-        return R
-    poses = [k.nominal_poses(q[s : s + CHUNK]) for s in range(0, n_pts, CHUNK)]
+    idx = np.flatnonzero(np.isin(index, special)) if special else np.zeros(0, dtype=np.intp)
+    R = np.zeros((idx.size, 3, 3))
+    if not idx.size:
+        return FeatureFrames(idx, R)
+    poses = thread_map(lambda s: k.nominal_poses(q[idx[s : s + CHUNK]]),
+                       range(0, idx.size, CHUNK))  # fmt: skip
     rotations = np.concatenate([p.rotation_matrices() for p in poses])
     tips = np.concatenate([p.translations() for p in poses])
     for i in special:
-        sel = np.flatnonzero(index == i)
+        sel = np.flatnonzero(index[idx] == i)
         if sel.size:
             R[sel] = feature_frames(processes[i], rotations[sel], tips[sel])
-    return R
+    return FeatureFrames(idx, R)
 
 
 def _row_weights(settings: Settings) -> tuple[Array, Array]:
@@ -229,9 +248,9 @@ def compensate_points(
         relevant = np.stack([processes[i].mask() for i in range(len(processes))])[index] > 0
     else:
         relevant = np.ones((n_pts, 6), dtype=bool)
-        R = np.broadcast_to(np.eye(3), (n_pts, 3, 3)).copy()
+        R = FeatureFrames(np.zeros(0, dtype=np.intp), np.zeros((0, 3, 3)))
     error, outside_cal = _chunked_twist(k, q0, q0)
-    error_f = to_feature_frame(R, error)
+    error_f = R.apply(error)
     lower, upper, travel_lo, travel_hi = _bounds(machine, q0, settings)
 
     # points already within tolerance keep exactly zero correction: no rounding noise is written
@@ -255,9 +274,10 @@ def compensate_points(
     upper[is_fixed] = 0.0
     delta = np.zeros_like(q0)  # the free part; the correction is delta + imposed
     residual, residual_f = error, error_f
+    del error  # computed again for the outcome: not held while the steps solve (memory)
     if np.any(imposed):
         residual, _ = _chunked_twist(k, q0, q0 + imposed)
-        residual_f = to_feature_frame(R, residual)
+        residual_f = R.apply(residual)
     status = np.zeros(n_pts, dtype=np.int8)
     reversal_held = np.zeros(n_pts, dtype=bool)
     done = general = np.zeros(n_pts, dtype=bool)
@@ -265,7 +285,8 @@ def compensate_points(
     # The Jacobian stays that of the nominal commands: it makes the iteration a chord (quasi-
     # Newton) method, contracting by about |delta| ~ 1e-4 per step, and it keeps a pole a pole:
     # at B = 0 a Jacobian re-evaluated at B + dB would trade a tiny EAV for a huge C motion.
-    A = to_feature_frame(R, _chunked_jacobian(k, q0)) * relevant[:, :, None]
+    A = R.apply(_chunked_jacobian(k, q0), in_place=True)
+    A *= relevant[:, :, None]
     A[unknown] = 0.0
     # a zero column keeps an imposed axis out of every basis of the fast path
     A *= ~is_fixed[:, None, :]
@@ -301,7 +322,7 @@ def compensate_points(
             delta = np.clip(free, lower, upper)
             del free
             residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
-            residual_f = to_feature_frame(R, residual)
+            residual_f = R.apply(residual)
     # a program without motion has nothing to solve (and the LP layer wants a toolpath)
     for iterations in range(1, MAX_ITERATIONS + 1 if n_pts else 1):
         b = (np.einsum("nij,nj->ni", A, delta) - residual_f) * relevant
@@ -339,7 +360,7 @@ def compensate_points(
         else:
             # the seed's regular compensation: Gauss-Newton, Jacobian at the current commands
             if iterations > 1:
-                A = to_feature_frame(R, _chunked_jacobian(k, q0 + delta + imposed))
+                A = R.apply(_chunked_jacobian(k, q0 + delta + imposed), in_place=True)
                 A *= ~is_fixed[:, None, :]
                 b = np.einsum("nij,nj->ni", A, delta) - residual_f
                 b[quiet] = 0.0
@@ -352,7 +373,7 @@ def compensate_points(
         if progress:
             progress(iterations / (iterations + 1))
         residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
-        residual_f = to_feature_frame(R, residual)
+        residual_f = R.apply(residual)
         cancelled = np.all((np.abs(residual_f) <= tol) | ~relevant, axis=1)
         if strategy == "optimized":
             # done when every point is cancelled on the nonlinear model or known uncompensable.
@@ -403,6 +424,7 @@ def compensate_points(
         "reversal_held": np.asarray(reversal_held, dtype=bool),
         "outside_calibration": outside_cal,
     }
+    error, _ = _chunked_twist(k, q0, q0)
     return Outcome(
         strategy, commands, correction, error, residual, error_f, residual_f, relevant,
         ratio_lin, ratio_ang, cause, flags, iterations,
