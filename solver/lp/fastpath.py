@@ -64,10 +64,10 @@ class ReducedRows:
         pattern: np.ndarray,
         special: np.ndarray,
         maps: np.ndarray,
-    ):
+    ):  # maps: (len(special), r, m), r <= m
         self._A, self._S, self._pattern = A, S, pattern
         self._special = special  # sorted point indices
-        self._maps = maps  # (len(special), m, m)
+        self._maps = maps
         self.shape = A.shape
 
     @property
@@ -78,7 +78,8 @@ class ReducedRows:
     def special_rows(self, pos: np.ndarray) -> np.ndarray:
         """(len(pos), m, n) the rows of the special points special[pos]."""
         SA = self._S[None, :, None] * self._A[self._special[pos]]
-        out: np.ndarray = np.einsum("kij,kjn->kin", self._maps[pos], SA)
+        out = np.zeros(SA.shape)
+        out[:, : self._maps.shape[1]] = np.einsum("kij,kjn->kin", self._maps[pos], SA)
         return out
 
     def __getitem__(self, idx: np.ndarray) -> np.ndarray:
@@ -252,8 +253,9 @@ class Factorization:
 
     A: (N, m, n) (a reference, not a copy), S: (m,), w: (n,), rank: (N,), E: ReducedRows.
     Points whose full row rank is not certified ("special", sorted indices (Ns,)) carry
-    their reduced system: E rows (in E), the map f = rhs_map @ (S b) (Ns, m, m) to their
-    reduced right-hand side, and ysc (Ns, m) with which c = f / ysc is the right-hand side of
+    their reduced system: E rows (in E), the map f = rhs_map @ (S b) (Ns, r, m) to their
+    reduced right-hand side (r: the largest rank among them; f's further rows are zero), and
+    ysc (Ns, r) with which c = f / ysc is the right-hand side of
     their y = w * delta system (singular values for SVD-reduced points, 1 for row-selected);
     selected (Ns,) marks the row-selected ones.
     """
@@ -325,13 +327,15 @@ def factorize(
         idx = np.concatenate(special)
         order = np.argsort(idx)
         idx = idx[order]
-        rhs_map = np.concatenate(maps)[order]
-        ysc_all = np.concatenate(yscs)[order]
+        # rows beyond the largest rank are zero in every map: not stored (memory)
+        r_max = max(1, int(rank[idx].max()))
+        rhs_map = np.concatenate(maps)[order, :r_max]
+        ysc_all = np.concatenate(yscs)[order, :r_max]
         selected = np.concatenate(sels)[order]
     else:
         idx = np.zeros(0, dtype=np.intp)
-        rhs_map = np.zeros((0, m, m))
-        ysc_all = np.zeros((0, m))
+        rhs_map = np.zeros((0, 1, m))
+        ysc_all = np.zeros((0, 1))
         selected = np.zeros(0, dtype=bool)
     E = ReducedRows(A, S, pattern, idx, rhs_map)
     return Factorization(A, S, w, float(rank_tol), float(sigma_floor), pattern, rank, E,
@@ -376,8 +380,11 @@ def solve_factored(
         jobs += [(members[s : s + CHUNK], rows, True) for s in range(0, members.size, CHUNK)]
     fs = np.zeros((0, m))
     if fac.special.size:
-        fs = np.einsum("kij,kj->ki", fac.rhs_map, Sb[fac.special])
-        f[fac.special] = fs
+        fs = np.einsum("kij,kj->ki", fac.rhs_map, Sb[fac.special])  # (Ns, r_max)
+        f_sp = np.zeros((fac.special.size, m))
+        f_sp[:, : fs.shape[1]] = fs
+        f[fac.special] = f_sp
+        del f_sp
         sp_want = want[fac.special]
         rk = fac.rank[fac.special]
         for r in np.unique(rk[sp_want]).tolist():
