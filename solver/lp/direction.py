@@ -96,18 +96,32 @@ def _policy_rules(nominal: np.ndarray, policy: str, enabled: bool) -> StepRules:
     return StepRules(sign=sign, const=const, hold=hold)
 
 
+# Steps per batch of the path-wide checks: their (steps, n) temporaries stay small.
+ROWS = 65536
+
+
 def violations(rules: StepRules, delta: np.ndarray, tol: float = DIR_TOL) -> np.ndarray:
     """(N-1, n) bool: the step of that axis breaks its rule by more than tol."""
-    d = np.diff(delta, axis=0)
-    bad = rules.sign * (rules.const + d) < -tol
-    return bad | (rules.hold & (np.abs(d) > tol))
+    K = delta.shape[0] - 1
+    out = np.zeros((max(K, 0), delta.shape[1]), dtype=bool)
+    for s in range(0, K, ROWS):
+        e = min(s + ROWS, K)
+        d = delta[s + 1 : e + 1] - delta[s:e]
+        bad = rules.sign[s:e] * (rules.const[s:e] + d) < -tol
+        out[s:e] = bad | (rules.hold[s:e] & (np.abs(d) > tol))
+    return out
 
 
 def active(rules: StepRules, delta: np.ndarray, tol: float = DIR_TOL) -> np.ndarray:
     """(N-1, n) bool: the rule of that step is binding (inequality at zero, or a hold)."""
-    d = np.diff(delta, axis=0)
-    ineq = (rules.sign != 0) & (np.abs(rules.const + d) <= tol)
-    return ineq | rules.hold
+    K = delta.shape[0] - 1
+    out = np.zeros((max(K, 0), delta.shape[1]), dtype=bool)
+    for s in range(0, K, ROWS):
+        e = min(s + ROWS, K)
+        d = delta[s + 1 : e + 1] - delta[s:e]
+        ineq = (rules.sign[s:e] != 0) & (np.abs(rules.const[s:e] + d) <= tol)
+        out[s:e] = ineq | rules.hold[s:e]
+    return out
 
 
 def window_feasible(
