@@ -323,6 +323,8 @@ def compensate_points(
             del free
             residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
             residual_f = R.apply(residual)
+    b = np.zeros((0, 6))
+    problem: lp.CompensationLP | None = None
     # a program without motion has nothing to solve (and the LP layer wants a toolpath)
     for iterations in range(1, MAX_ITERATIONS + 1 if n_pts else 1):
         b = (np.einsum("nij,nj->ni", A, delta) - residual_f) * relevant
@@ -394,6 +396,7 @@ def compensate_points(
         elif step < 1e-10:
             break
 
+    del A, A_lp, factor, b, problem  # the steps' arrays: not held for the outcome
     cancelled = np.all((np.abs(residual_f) <= tol) | ~relevant, axis=1)
     cause = np.where(
         cancelled, CAUSE_NONE, np.where(status == lp.problem.STATUS_SINGULAR, CAUSE_SINGULAR,

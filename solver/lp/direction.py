@@ -71,9 +71,13 @@ def _policy_rules(nominal: np.ndarray, policy: str, enabled: bool) -> StepRules:
         z = np.zeros((K, n))
         return StepRules(sign=np.zeros((K, n), dtype=np.int8), const=z,
                          hold=np.zeros((K, n), dtype=bool))  # fmt: skip
-    moving = np.abs(steps) > IDLE_EPS
-    sign = np.where(moving, np.sign(steps), 0.0).astype(np.int8)
-    const = np.where(moving, steps, 0.0)
+    # built without (K, n) float temporaries: 38 MB each at 10^6 points
+    up, down = steps > IDLE_EPS, steps < -IDLE_EPS
+    moving = up | down
+    sign = up.astype(np.int8) - down.astype(np.int8)
+    del up, down
+    const = steps
+    const[~moving] = 0.0
     hold = np.zeros((K, n), dtype=bool)
     idle = ~moving
     if policy == "hold":
