@@ -23,6 +23,7 @@ from solver.gcode.program import ARC_MODES
 from solver.kinematics import Kinematics
 from solver.lp.problem import IDLE_POLICIES
 from solver.machine import Machine, machine_from_dict
+from solver.memory import release_free_memory
 from solver.operations import Operation, assign_processes
 from solver.relevance import (
     COMPONENTS,
@@ -302,6 +303,7 @@ def compensate_program(
     )
     known = known_positions(program, machine.axis_names, prog.line)
     prog.release_scan()  # made again for writing: not held while the points are compensated
+    release_free_memory()  # the parser's temporaries
     step = None if progress is None else (lambda f: progress(0.1 + 0.7 * f))
     if strategy == "optimized":
         # one solve: the cycle condition enters the LP as hold rules

@@ -18,6 +18,7 @@ from solver import lp
 from solver.errors import OptionsError
 from solver.kinematics import Kinematics
 from solver.machine import Machine
+from solver.memory import release_free_memory
 from solver.relevance import Process, feature_frames, to_feature_frame
 from solver.threads import thread_map
 from solver.transforms import Array
@@ -345,6 +346,7 @@ def compensate_points(
             del residual  # recomputed after the step (memory: not held while it solves)
             # compensability: a direction that needs over ratio_threshold times its (scaled)
             # size in weighted correction is flagged singular and left, never forced
+            release_free_memory()  # the temporaries of the step before, ahead of the solve
             sol = lp.solve(
                 problem, backend=settings.backend, sigma_floor=1.0 / settings.ratio_threshold,
                 keep=keep, factor=factor,

@@ -37,6 +37,7 @@ from solver.lp.problem import (
     validate,
 )
 from solver.lp.window import PathData, PointsResult, solve_points
+from solver.memory import release_free_memory
 from solver.threads import default_threads, thread_map
 
 AT_BOUND_REL = 1e-12
@@ -190,6 +191,7 @@ def solve(
     res_free_sp = np.einsum("kij,kj->ki", p.A[sp], delta[sp]) - p.b[sp]
     if keep is not None:
         delta[kept] = keep[kept]
+    release_free_memory()  # the fast path's temporaries
     general = np.zeros(N, dtype=bool)
     held = np.zeros(N, dtype=bool)
     scaled_tol = p.row_scale * p.row_tol
@@ -220,6 +222,7 @@ def solve(
     if coupled and N > 1:
         repaired = np.zeros(N, dtype=bool)
         _repair(data, delta, backend, int(window), general, repaired, threads)
+        release_free_memory()  # what the windows' problems and solvers left in the heap
         # reversal_held: in a repaired window and next to a binding direction rule.
         act = direction.active(data.rules, delta).any(axis=1)
         touch = np.zeros(N, dtype=bool)

@@ -1,0 +1,33 @@
+"""release_free_memory gives the heap's free pages back (glibc's malloc_trim)."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from solver.memory import release_free_memory
+
+
+def _rss_kb() -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    raise AssertionError("no VmRSS")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and glibc: Linux only")
+def test_freed_heap_pages_go_back_to_the_system() -> None:
+    # 120 MB in 64 KB blocks (below glibc's mmap threshold: they come from the heap), then all
+    # freed but the last one, which pins the heap's top: the free pages stay resident until
+    # they are trimmed
+    blocks = [np.ones(8192) for _ in range(1920)]
+    last = blocks[-1]
+    del blocks
+    before = _rss_kb()
+    assert release_free_memory()
+    after = _rss_kb()
+    assert before - after > 60_000, (before, after)
+    assert last.sum() == 8192.0
