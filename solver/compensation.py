@@ -326,6 +326,12 @@ def compensate_points(
             residual_f = R.apply(residual)
     b = np.zeros((0, 6))
     problem: lp.CompensationLP | None = None
+    nominal = q0 + imposed if is_fixed.any() else q0  # what the direction rules act on
+    rules = None
+    if strategy == "optimized" and n_pts:
+        # the direction rules of the path: the same for every step
+        rules = lp.direction.step_rules(nominal, settings.idle_axes,
+                                        settings.direction_constraints, hold_steps)  # fmt: skip
     # a program without motion has nothing to solve (and the LP layer wants a toolpath)
     for iterations in range(1, MAX_ITERATIONS + 1 if n_pts else 1):
         b = (np.einsum("nij,nj->ni", A, delta) - residual_f) * relevant
@@ -333,7 +339,7 @@ def compensate_points(
         if strategy == "optimized":
             problem = lp.CompensationLP(
                 A_lp, b if every else b[:, rows], scale[rows], tol[rows],
-                settings.weights, lower, upper, q0 + imposed if is_fixed.any() else q0,
+                settings.weights, lower, upper, nominal,
                 settings.direction_constraints, settings.idle_axes, hold_steps,
             )  # fmt: skip
             # After the first step only what is not settled is solved again: the points the
@@ -349,7 +355,7 @@ def compensate_points(
             release_free_memory()  # the temporaries of the step before, ahead of the solve
             sol = lp.solve(
                 problem, backend=settings.backend, sigma_floor=1.0 / settings.ratio_threshold,
-                keep=keep, factor=factor,
+                keep=keep, factor=factor, rules=rules,
             )  # fmt: skip
             new_delta = sol.delta if hold_steps is None else _snap_holds(sol.delta, hold_steps)
             if keep is not None:

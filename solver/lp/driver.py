@@ -132,6 +132,7 @@ def solve(
     keep: np.ndarray | None = None,
     threads: int | None = None,
     factor: Factorization | None = None,
+    rules: direction.StepRules | None = None,
 ) -> LPSolution:
     """Solve the compensation LP of a whole toolpath; see the package docstring.
 
@@ -145,6 +146,8 @@ def solve(
     (default `default_threads()`); the result does not depend on it. factor: the fast path's
     `factorize` of this problem's A, row_scale and weights with these rank_tol and sigma_floor,
     to reuse over solves that change only b (checked for shape and settings, not recomputed).
+    rules: the problem's `direction.step_rules` (of its nominal, idle_policy,
+    direction_constraints and hold_steps), to reuse over solves of the same path.
     Raises OptionsError on bad input, SolverError if a backend fails.
     """
     if backend not in BACKENDS:
@@ -170,6 +173,11 @@ def solve(
         and factor.sigma_floor == sigma_floor
     ):
         raise OptionsError("factor was computed for another A, row_scale, weights or tolerance")
+    if rules is None:
+        rules = direction.step_rules(p.nominal, p.idle_policy, p.direction_constraints,
+                                     p.hold_steps)  # fmt: skip
+    elif rules.sign.shape != (max(N - 1, 0), n):
+        raise OptionsError(f"rules must be of {N} points and {n} axes")
     kept = np.zeros(N, dtype=bool)
     if keep is not None:
         keep = np.asarray(keep, dtype=float)
@@ -199,8 +207,7 @@ def solve(
     data = PathData(
         A=p.A, b=p.b, S=p.row_scale, w=p.weights, lower=p.lower, upper=p.upper,
         E=fast.E, target=fast.f, rank=fast.rank,
-        rules=direction.step_rules(p.nominal, p.idle_policy, p.direction_constraints,
-                                   p.hold_steps), tau=tau,
+        rules=rules, tau=tau,
     )  # fmt: skip
 
     # Bounds: a tiny overshoot of a basic solution is rounding, anything more binds.

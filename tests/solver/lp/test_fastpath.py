@@ -282,6 +282,16 @@ def test_a_solve_given_the_factorization_is_the_same_solve() -> None:
     np.testing.assert_array_equal(a.delta, b.delta)
     np.testing.assert_array_equal(a.status, b.status)
     np.testing.assert_array_equal(a.status, plain.status)
+    # the direction rules given too (computed once by the caller): the same solve again
+    from solver.lp.direction import step_rules
+
+    rules = step_rules(p.nominal, p.idle_policy, p.direction_constraints, p.hold_steps)
+    both = solve(p, sigma_floor=0.05, factor=fac, rules=rules)
+    np.testing.assert_array_equal(both.delta, plain.delta)
+    np.testing.assert_array_equal(both.reversal_held, plain.reversal_held)
+    short = step_rules(p.nominal[:-1], p.idle_policy, p.direction_constraints)
+    with pytest.raises(OptionsError):
+        solve(p, rules=short)
     with pytest.raises(OptionsError):
         solve(p, sigma_floor=0.01, factor=fac)  # another floor
     with pytest.raises(OptionsError):
