@@ -28,7 +28,7 @@ Only the rest are decomposed.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -177,9 +177,17 @@ def best_basic(Mr: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Mr: (G, r, n) with r <= n, c: (G, r). Returns y (G, n) and sum_B det(Mr_B)^2 (G,)
     (= det(Mr Mr^T) by Cauchy-Binet, used to certify the rank).
     """
+    y, detsum, _, _ = _best_basic(Mr, c)
+    return y, detsum
+
+
+def _best_basic(
+    Mr: np.ndarray, c: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """best_basic, and the chosen basis: columns (G, r) (-1 where none) and y on them (G, r)."""
     G, r, n = Mr.shape
     if r == 0:
-        return np.zeros((G, n)), np.ones(G)
+        return np.zeros((G, n)), np.ones(G), np.zeros((G, 0), dtype=np.intp), np.zeros((G, 0))
     combos = np.array(list(itertools.combinations(range(n), r)), dtype=np.intp)  # (nb, r)
     # Per-basis arrays in (nb, ..., G) layout: reductions and masks run over contiguous rows.
     if r == 3:
@@ -194,19 +202,63 @@ def best_basic(Mr: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     obj[~(good & np.isfinite(obj))] = np.inf
     best = np.argmin(obj, axis=0)
     rows = np.arange(G)
-    xb = x[best, :, rows]  # (G, r)
     cols = combos[best]  # (G, r)
-    sel = np.take_along_axis(Mr, cols[:, None, :], axis=2)  # (G, r, r) chosen basis
-    # One step of iterative refinement on the chosen basis: Cramer's rule is not backward
-    # stable, one refinement makes the residual of the equations ~ machine precision.
-    corr = c - np.einsum("gij,gj->gi", sel, xb)
-    _, dx = _det_solve(sel, corr)
-    xb = xb + np.where(np.isfinite(dx), dx, 0.0)
+    xb = _refined(Mr, c, cols, x[best, :, rows])
     y = np.zeros((G, n))
     y[rows[:, None], cols] = xb
     no_basis = ~np.isfinite(obj[best, rows])
     y[no_basis] = 0.0
-    return y, np.einsum("bg,bg->g", det, det)
+    cols[no_basis] = -1
+    return y, np.einsum("bg,bg->g", det, det), cols, xb
+
+
+def _refined(Mr: np.ndarray, c: np.ndarray, cols: np.ndarray, xb: np.ndarray) -> np.ndarray:
+    """xb (G, r) after one step of iterative refinement on the bases cols (G, r) of Mr: Cramer's
+    rule is not backward stable, one refinement makes the residual ~ machine precision."""
+    sel = np.take_along_axis(Mr, cols[:, None, :], axis=2)  # (G, r, r) chosen basis
+    corr = c - np.einsum("gij,gj->gi", sel, xb)
+    _, dx = _det_solve(sel, corr)
+    out: np.ndarray = xb + np.where(np.isfinite(dx), dx, 0.0)
+    return out
+
+
+def best_basic_from(
+    Mr: np.ndarray, c: np.ndarray, cols: np.ndarray, signs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """best_basic, trying each point's previous optimal basis first.
+
+    cols (G, r) int (-1: none) and signs (G, r) int8 of y on them: an optimal basis whose
+    solution had no zero keeps a dual certificate that depends on Mr and the signs only, so
+    with Mr unchanged the basis is still optimal wherever the new solution has the same signs
+    (one r x r solve instead of all C(n, r)). The other points are enumerated.
+    Returns y (G, n) and the bases and signs to try next time.
+    """
+    G, r, n = Mr.shape
+    y = np.zeros((G, n))
+    cols_out = np.full((G, r), -1, dtype=np.intp)
+    signs_out = np.zeros((G, r), dtype=np.int8)
+    done = np.zeros(G, dtype=bool)
+    if r:
+        cand = np.flatnonzero(np.all(cols >= 0, axis=1) & np.all(signs != 0, axis=1))
+        if cand.size:
+            cc = cols[cand]
+            sel = np.take_along_axis(Mr[cand], cc[:, None, :], axis=2)
+            _, xb = _det_solve(sel, c[cand])
+            with np.errstate(invalid="ignore"):
+                xb = _refined(Mr[cand], c[cand], cc, np.where(np.isfinite(xb), xb, 0.0))
+                ok = np.all(np.sign(xb) == signs[cand], axis=1) & np.all(np.isfinite(xb), axis=1)
+            k = cand[ok]
+            y[k[:, None], cc[ok]] = xb[ok]
+            cols_out[k] = cc[ok]
+            signs_out[k] = signs[cand[ok]]
+            done[k] = True
+    rest = np.flatnonzero(~done)
+    if rest.size:
+        yr, _, cr, xr = _best_basic(Mr[rest], c[rest])
+        y[rest] = yr
+        cols_out[rest] = cr
+        signs_out[rest] = np.where(cr >= 0, np.sign(xr), 0).astype(np.int8)
+    return y, cols_out, signs_out
 
 
 def _rank3_bases(
@@ -271,6 +323,16 @@ class Factorization:
     rhs_map: np.ndarray
     ysc: np.ndarray
     selected: np.ndarray
+    # each point's optimal basis from the last solve (columns, -1 = none) and the signs of its
+    # solution there, (N, n) int8: the next solve tries them first (`best_basic_from`)
+    basis: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=np.int8))
+    signs: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=np.int8))
+
+    def __post_init__(self) -> None:
+        N, _, n = self.A.shape
+        if self.basis.shape != (N, n):
+            self.basis = np.full((N, n), -1, dtype=np.int8)
+            self.signs = np.zeros((N, n), dtype=np.int8)
 
     @property
     def special(self) -> np.ndarray:
@@ -393,18 +455,24 @@ def solve_factored(
             grp = np.flatnonzero(sp_want & (rk == r))
             jobs += [(grp[s : s + CHUNK], r, False) for s in range(0, grp.size, CHUNK)]
 
-    def one(job: tuple[np.ndarray, np.ndarray | int, bool]) -> np.ndarray:
+    def one(job: tuple[np.ndarray, np.ndarray | int, bool]) -> tuple[np.ndarray, ...]:
         sel, rows, certified = job
         if certified:  # E_k = (S A_k)[rows]: the y-system is M = S A / w on those rows
             assert isinstance(rows, np.ndarray)
             M = (S[rows][None, :, None] * A[sel][:, rows]) / w[None, None, :]
-            return best_basic(M, Sb[sel][:, rows])[0]
-        r = int(rows)  # uncertified: sel indexes fac.special; their stored rank-r systems
-        Mr = fac.E.special_rows(sel)[:, :r] / (fac.ysc[sel, :r, None] * w[None, None, :])
-        return best_basic(Mr, fs[sel, :r] / fac.ysc[sel, :r])[0]
+            r, pts, c = rows.size, sel, Sb[sel][:, rows]
+        else:  # uncertified: sel indexes fac.special; their stored rank-r systems
+            r, pts = int(rows), fac.special[sel]
+            M = fac.E.special_rows(sel)[:, :r] / (fac.ysc[sel, :r, None] * w[None, None, :])
+            c = fs[sel, :r] / fac.ysc[sel, :r]
+        return best_basic_from(M, c, fac.basis[pts, :r].astype(np.intp), fac.signs[pts, :r])
 
-    for (sel, _, certified), ys in zip(jobs, thread_map(one, jobs), strict=True):
-        y[sel if certified else fac.special[sel]] = ys
+    for (sel, _, certified), (ys, cols, sg) in zip(jobs, thread_map(one, jobs), strict=True):
+        pts = sel if certified else fac.special[sel]
+        y[pts] = ys
+        r = cols.shape[1]
+        fac.basis[pts, :r] = cols
+        fac.signs[pts, :r] = sg
     return FastResult(delta=y / w[None, :], rank=fac.rank, E=fac.E, f=f)
 
 

@@ -316,3 +316,38 @@ def test_the_fast_path_does_not_depend_on_the_thread_count(monkeypatch: pytest.M
     np.testing.assert_array_equal(f1.rhs_map, f3.rhs_map)
     np.testing.assert_array_equal(r1.delta, r3.delta)
     np.testing.assert_array_equal(r1.f, r3.f)
+
+
+@pytest.mark.parametrize(("m", "n"), [(2, 5), (3, 5), (4, 5), (3, 6)])
+def test_the_previous_basis_gives_the_optimum_of_a_nearby_rhs(m: int, n: int) -> None:
+    import solver.lp.fastpath as fp
+
+    rng = np.random.default_rng(30 + 7 * m + n)
+    p = random_points(rng, 400, m, n)
+    M = p.A / p.weights[None, None, :]
+    _, _, cols, xb = fp._best_basic(M, p.b)
+    signs = np.sign(xb).astype(np.int8)
+    b2 = p.b * (1 + 1e-4 * rng.normal(size=p.b.shape))  # the next step's small change
+    b2[:40] = rng.normal(size=(40, m))  # and some points whose basis changes
+    calls: list[int] = []
+    orig = fp._best_basic
+
+    def counted(Mr: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, ...]:
+        calls.append(Mr.shape[0])
+        return orig(Mr, c)
+
+    fp._best_basic = counted  # type: ignore[assignment]
+    try:
+        y, cols2, signs2 = fp.best_basic_from(M, b2, cols, signs)
+    finally:
+        fp._best_basic = orig
+    assert sum(calls) < 100  # most points kept their basis (one solve, no enumeration)
+    ref = block_l1_highs(p.A, b2, p.weights)
+    assert ref is not None
+    delta = y / p.weights[None, :]
+    ours, theirs = _point_objectives(p.weights, delta), _point_objectives(p.weights, ref)
+    np.testing.assert_allclose(ours, theirs, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(np.einsum("kij,kj->ki", p.A, delta), b2, atol=1e-10)
+    # what it hands on is the basis of what it returns
+    on = np.take_along_axis(y, cols2, axis=1)
+    np.testing.assert_array_equal(np.sign(on).astype(np.int8), signs2)
