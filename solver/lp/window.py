@@ -311,6 +311,8 @@ def _l1_determined(
     rows = ~det[row_point]
     Ef, ef, _ = _without(Ept[rows], rhs[rows], fixed, free, xv)
     v = int(free.sum())
+    if v == 0:
+        return xv  # every variable fixed, and no rule or bound broken (checked above)
     stage = Stage(v, 1, np.tile(data.w, K)[free], None, None,
                   sp.vstack([Ef, Hf], format="csr"), np.concatenate([ef, gf]), Gf, hf,
                   lb[free], ub[free])  # fmt: skip

@@ -57,3 +57,30 @@ def test_fixed_values_that_break_a_rule_are_given_up(monkeypatch: pytest.MonkeyP
     rhs = np.asarray(args[3])  # (data, idx, Ept, rhs, ...)
     args[3] = rhs + np.where(np.arange(rhs.size) % 2 == 0, 1.0, -1.0)
     assert orig(*args) is None
+
+
+def test_a_window_whose_points_are_all_determined(monkeypatch: pytest.MonkeyPatch) -> None:
+    # every axis reached at every point (square systems): the L1 stage has no free variable
+    # left, which the fixing answers alone (an empty LP is not asked for)
+    from solver.lp import CompensationLP
+
+    rng = np.random.default_rng(8)
+    N, n = 150, 2
+    nominal = np.zeros((N, n))
+    nominal[:5, 0] = np.arange(5.0)
+    nominal[5:, 0] = 4.0  # idle from here on: monotone
+    nominal[:, 1] = np.cumsum(rng.uniform(0.5, 1.0, N))
+    A = np.zeros((N, n, n))
+    A[:, 0, 0] = 1.0
+    A[:, 1, 1] = rng.uniform(0.5, 1.5, N)
+    A[:, 1, 0] = rng.uniform(-0.5, 0.5, N)
+    b = np.stack([0.01 * np.sin(np.arange(N) / 3.0), 0.01 * rng.normal(size=N)], axis=1)
+    box = np.full((N, n), 0.05)
+    p = CompensationLP(A, b, np.ones(n), np.full(n, 1e-9), np.ones(n), -box, box, nominal,
+                       True, "monotone")  # fmt: skip
+    fixed = solve(p)
+    assert fixed.general.any()
+    monkeypatch.setattr(window, "FIX_MIN", 10**9)
+    whole = solve(p)
+    assert objective(p, fixed.delta) == pytest.approx(objective(p, whole.delta), rel=1e-9)
+    np.testing.assert_allclose(fixed.delta, whole.delta, atol=1e-9)
