@@ -52,8 +52,13 @@ class BodyLimitMiddleware:
             chunks.append(body)
             if not message.get("more_body", False):
                 break
-        replay = {"type": "http.request", "body": b"".join(chunks), "more_body": False}
-        await self.app(scope, _replay([replay], receive), send)
+        # One message holds the body from here on: the chunks go, and the replay hands the
+        # message over (pops it) so that only the app keeps the body (memory on large programs).
+        pending: list[Message] = [
+            {"type": "http.request", "body": b"".join(chunks), "more_body": False}
+        ]
+        chunks.clear()
+        await self.app(scope, _replay(pending, receive), send)
 
     async def _reject(self, scope: Scope, receive: Receive, send: Send) -> None:
         response = problem_response(
@@ -77,7 +82,7 @@ def _content_length(scope: Scope) -> int | None:
 
 
 def _replay(messages: list[Message], receive: Receive) -> Receive:
-    pending = list(messages)
+    pending = messages  # popped as they are handed over: nothing kept here
 
     async def replay() -> Message:
         if pending:

@@ -114,12 +114,15 @@ async def _form_data(request: Request, settings: Settings) -> dict[str, Any]:
 async def compensate_body(request: Request, settings: SettingsDep) -> CompensateRequest:
     """The request as a CompensateRequest, from JSON or multipart form data."""
     media = media_type(request)
-    body = await request.body()
     if is_json(media):
+        # read as a stream, not request.body(): that would keep a copy of the body (tens of MB
+        # on a large program) cached on the request while the program is compensated
+        body = b"".join([chunk async for chunk in request.stream()])
         data = _parse_json(body, ("body",))
+        del body
     elif media == "multipart/form-data":
         data = await _form_data(request, settings)
-    elif media is None and not body:
+    elif media is None and not await request.body():
         raise RequestValidationError(
             [{"type": "missing", "loc": ("body",), "msg": "Field required"}]
         )
