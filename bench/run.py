@@ -685,12 +685,17 @@ def _targets(sizes: list[int], results: dict[str, dict[int, list[Run]]],
                          ov <= TARGET_HTTP_OVERHEAD))  # fmt: skip
         else:
             rows.append((f"HTTP overhead <= 25 % ({label})", "not measured", None))
-    peaks = [(n, _peak(rs)) for bs in results.values() for n, rs in bs.items()]
-    peaks_ok = [(n, p) for n, p in peaks if p is not None]
-    if peaks_ok:
-        n, p = max(peaks_ok, key=lambda x: x[1])
-        rows.append((f"peak RSS <= 1.5 GB (largest: {n:,d} lines)", f"{p / 1e9:.2f} GB",
-                     p <= TARGET_PEAK_BYTES))  # fmt: skip
+    # the target is for the issue's end-to-end paths (in process, CLI, HTTP); the points path
+    # adds the per-point records the issue does not ask for, shown beside it
+    for label, names in (("", ("inprocess", "cli", "http")), (", points path", ("points",))):
+        peaks = [(n, _peak(rs)) for path, bs in results.items() if path in names
+                 for n, rs in bs.items()]  # fmt: skip
+        peaks_ok = [(n, p) for n, p in peaks if p is not None]
+        if peaks_ok:
+            n, p = max(peaks_ok, key=lambda x: x[1])
+            within = p <= TARGET_PEAK_BYTES if not label else None
+            rows.append((f"peak RSS <= 1.5 GB{label} (largest: {n:,d} lines)",
+                         f"{p / 1e9:.2f} GB", within))  # fmt: skip
     for label, med in (("wall", _median), ("CPU", _median_cpu)):
         scal = []
         for a, b in itertools.pairwise(sizes):
