@@ -19,10 +19,16 @@ largest one (numerical rank), and absolute in the scaled metric (compensability:
 with sigma < sigma_floor needs a weighted correction over 1 / sigma_floor times the scaled error
 it cancels, so it is treated as singular and left, not forced).
 The SVD is the slow part (about 5 us per point), so full row rank is first certified cheaply:
-by Cauchy-Binet det(M M^T) = sum_B det(M_B)^2 (which the enumeration computes anyway), and
 sigma_min^2 / sigma_max^2 >= det(M M^T) / ||M||_F^(2m) and sigma_min^2 >= det(M M^T) /
 ||M||_F^(2(m-1)); points whose bounds exceed CERTIFY_RATIO^2 and sigma_floor^2 skip the SVD.
 Only the rest are decomposed.
+
+All of that depends on A only: `factorize` does it once, `solve_factored` then solves for any
+right-hand side (the compensation's steps keep the nominal Jacobian, so one factorization
+serves the chord step and both constrained solves). It also keeps each point's optimal basis:
+with M unchanged, a basis whose solution had no zero keeps its dual certificate as long as the
+new solution has the same signs, so the next solve checks that first (one r x r solve) and
+enumerates only where the signs changed.
 """
 
 from __future__ import annotations
