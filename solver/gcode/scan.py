@@ -124,6 +124,7 @@ def _order_table() -> np.ndarray:
 
 
 _PAIR = _pair_table()
+_PAIR_BYTES = _PAIR.tobytes()
 _ORDER = _order_table()
 
 
@@ -167,9 +168,13 @@ class TextScan:
         self.starts = starts
         self.lines = lines
         self._cls = _class_table(axes)
+        self._cls_bytes = self._cls.tobytes()  # (bytes.translate: faster than np.take)
         is_tok = (self._cls >= C_N) | (self._cls == C_LF)
         # tokens: letters and line feeds, a line feed after a last line without one, the sentinel
-        n_tok = sum(int(np.count_nonzero(is_tok[buf[i:i + block]])) for i in range(0, n, block))
+        # (counted as what is left when every other byte is deleted)
+        others = bytes(np.flatnonzero(~is_tok).astype(np.uint8))
+        raw = self.raw
+        n_tok = sum(len(raw[i:i + block].translate(None, others)) for i in range(0, n, block))
         n_tok += (1 if lines and not ends_nl else 0) + 1
         self.tok_pos = np.empty(n_tok, dtype=np.int32 if n < 2**31 - 1 else np.int64)
         self.tok_code = np.empty(n_tok, dtype=np.uint8)
@@ -237,12 +242,13 @@ class TextScan:
         padded[-1] = C_LF
         cx = padded[:-1]
         cx[0] = C_LF
-        np.take(self._cls, cb, out=cx[1:m + 1])
+        cx[1:m + 1] = np.frombuffer(self.raw[a:z].translate(self._cls_bytes), dtype=np.uint8)
         if final:
             cx[-1] = C_LF
         pv = np.left_shift(cx[:-1], 4)
         np.bitwise_or(pv, cx[1:], out=pv)
-        np.take(_PAIR, pv, out=pv)  # pv[j]: pair (cx[j], cx[j + 1])
+        # pv[j]: pair (cx[j], cx[j + 1]) (bytes.translate: faster than np.take)
+        pv = np.frombuffer(pv.tobytes().translate(_PAIR_BYTES), dtype=np.uint8)
         rows: list[np.ndarray] = []  # local lines that fail a check
 
         def line_of(j: np.ndarray) -> np.ndarray:  # local line of chunk byte j
