@@ -26,6 +26,7 @@ Rules (see also the package docstring):
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
@@ -42,10 +43,13 @@ from solver.gcode.numbers import (
 )
 from solver.gcode.program import ArcDeviation, ProgramData, WriteResult
 from solver.gcode.runs import write_run
-from solver.gcode.tokens import Word, tokenize_line
+from solver.gcode.tokens import WORD_RE, Word, tokenize_line
 
 ROTARY = frozenset("ABC")
 ARC_WORDS = frozenset("IJKR")
+#: one-hole G90 cycle lines that are simple (solver.gcode.scan) go through `_cycle_simple`
+#: (the arithmetic of `_cycle_text` without tokenizing or edit objects); tests turn it off
+FAST_CYCLES = True
 
 
 class _LineEdit:
@@ -427,8 +431,128 @@ class Writer:
         if b.count > 1 and self._repeats_differ(b, rows):
             self._cycle_unrolled(b, rows)
             return
+        scan = self.d.scan
+        if (FAST_CYCLES and b.count == 1 and not cy.starts_il and not b.incremental
+                and not b.g53 and scan is not None and scan.simple[b.index]):
+            text = self.d.contents[b.index]
+            new = self._cycle_simple(b, rows[0].tolist(), text)
+            if new != text:
+                self.result.changed_lines += 1
+                self.new_lines[b.index] = new
+            return
         text, words = self._tokens(b)
         self._commit(b, self._cycle_text(b, rows[0], text, words))
+
+    def _cycle_simple(self, b: Block, c: list[float], text: str) -> str:
+        """`_cycle_text` of a G90 one-hole cycle line that is simple (N, axis and F words
+        only: no R, no L) which does not set the initial level: the same arithmetic in the
+        same order, with the words found by one regex pass."""
+        cy = b.cycle
+        assert cy is not None
+        d = cy.drill
+        axes = self.d.axes
+        rotary = self.rotary
+        drift = self.drift
+        applied = self.applied
+        s = b.scale
+        res = DECIMALS_INCH if s != 1.0 else DECIMALS_MM
+        half = 0.5 * 10.0 ** -res
+        found: dict[str, re.Match[str]] = {}
+        last: re.Match[str] | None = None
+        lower = False
+        for m in WORD_RE.finditer(text):
+            letter = m.group(1)
+            if letter.islower():
+                lower = True
+                letter = letter.upper()
+            found[letter] = m
+            if letter in "XYZABC":
+                last = m
+        assert last is not None  # a simple line has an axis word
+        anchor = last.end()
+        start = last.start()
+        sep = " " if start == 0 or text[start - 1].isspace() else ""
+        new_applied = list(applied)
+        edits: list[tuple[int, int, str]] = []
+        inserts: list[str] = []
+        row = None
+        for i, a in enumerate(axes):
+            if i == d or rotary[i]:
+                continue
+            ci = c[i]
+            mw = found.get(a)
+            if mw is not None:
+                num = mw.group(2)
+                v = float(num)
+                dec = max(decimals_of(num), res)
+                new = round_to(v + (ci - drift[i]) / s, dec)
+                if abs(new - v) < 0.5 * 10.0 ** -dec:
+                    new = v
+                else:
+                    edits.append((mw.start(2), mw.end(), format_number(new, dec, num)))
+                new_applied[i] = (new - v) * s + drift[i]
+            else:
+                if ci == applied[i]:
+                    continue
+                if row is None:
+                    row = self.d.positions[b.first].tolist()
+                v = (row[i] - b.offset[i]) / s
+                actual = v + (applied[i] - drift[i]) / s
+                new = round_to(v + (ci - drift[i]) / s, res)
+                if abs(new - actual) < half:
+                    continue
+                inserts.append(f"{sep}{a.lower() if lower else a}{format_number(new, res)}")
+                self.result.inserted_words += 1
+                new_applied[i] = (new - v) * s + drift[i]
+        cd = c[d]
+        r_want = cy.r_word + (cd - drift[d]) / s
+        z_want = cy.z_word + (cd - drift[d]) / s
+        dletter = axes[d]
+        # R: never on a simple line (sticky)
+        new_r = round_to(r_want, res)
+        if abs(new_r - (cy.r_word + self.r_delta)) < half:
+            new_r = cy.r_word + self.r_delta
+        else:
+            inserts.append(f"{sep}{'r' if lower else 'R'}{format_number(new_r, res)}")
+            self.result.inserted_words += 1
+        mz = found.get(dletter)
+        if mz is not None:
+            num = mz.group(2)
+            v = float(num)
+            dec = max(decimals_of(num), res)
+            new_z = round_to(z_want, dec)
+            if abs(new_z - v) < 0.5 * 10.0 ** -dec:
+                new_z = v
+            else:
+                edits.append((mz.start(2), mz.end(), format_number(new_z, dec, num)))
+        else:
+            new_z = round_to(z_want, res)
+            if abs(new_z - (cy.z_word + self.z_delta)) < half:
+                new_z = cy.z_word + self.z_delta
+            else:
+                inserts.append(f"{sep}{dletter.lower() if lower else dletter}"
+                               f"{format_number(new_z, res)}")
+                self.result.inserted_words += 1
+        self.r_delta = new_r - cy.r_word
+        self.z_delta = new_z - cy.z_word
+        if cy.retract_level_is_r:
+            new_applied[d] = self.r_delta * s + drift[d]
+        else:
+            new_applied[d] = self.il_applied
+        self.applied = new_applied
+        if not edits and not inserts:
+            return text
+        edits.sort()
+        out = []
+        at = 0
+        for p, q, new_text in edits:  # number spans of axis words: all end by `anchor`
+            out.append(text[at:p])
+            out.append(new_text)
+            at = q
+        out.append(text[at:anchor])
+        out.extend(inserts)
+        out.append(text[anchor:])
+        return "".join(out)
 
     def _repeats_differ(self, b: Block, rows: np.ndarray) -> bool:
         """L repeats share their words: they can keep them only if every hole takes the same
