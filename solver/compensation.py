@@ -347,8 +347,10 @@ def compensate_points(
             # windows that hold an unsettled point (solved again whole, as before).
             keep = None
             if iterations > 1:
-                keep = np.where(_kept(done, general)[:, None], np.clip(delta, lower, upper),
-                                np.nan)  # fmt: skip
+                kept_rows = _kept(done, general)
+                # in delta's buffer: the step's old correction is not needed again (memory)
+                keep = np.clip(delta, lower, upper, out=delta)
+                keep[~kept_rows] = np.nan
             del residual  # recomputed after the step (memory: not held while it solves)
             # compensability: a direction that needs over ratio_threshold times its (scaled)
             # size in weighted correction is flagged singular and left, never forced
@@ -378,7 +380,8 @@ def compensate_points(
             new_delta[unknown] = 0.0
             rank_full = _full_rank(A, scale, settings.weights)
             status = np.where(rank_full, 0, 1).astype(np.int8)
-        step = float(np.max(np.abs(new_delta - delta) * settings.weights)) if n_pts else 0.0
+        step = (float(np.max(np.abs(new_delta - delta) * settings.weights))
+                if n_pts and strategy == "regular" else 0.0)  # fmt: skip
         delta = new_delta
         if progress:
             progress(iterations / (iterations + 1))
