@@ -191,7 +191,7 @@ def solve(
     # points meet their rows exactly, the others are solved.
     certified = np.ones(N, dtype=bool)
     certified[factor.special] = False
-    fast = solve_factored(factor, p.b, ~(kept & certified))
+    fast = solve_factored(factor, p.b, ~(kept & certified), lazy_rhs=True)
     delta = fast.delta
     # the unconstrained minimal residual of the uncertified points (certified ones have a
     # closed form, `free_residual`), for telling singular from constrained at the end

@@ -118,13 +118,13 @@ class FastResult:
     E: (N, m, n) full-row-rank reduced rows (scaled units, rows beyond rank are zero):
         E[k, :rank] delta = f[k, :rank] describes the least-squares set of point k
         (a ReducedRows: index it with point indices).
-    f: (N, m) reduced right-hand side.
+    f: (N, m) reduced right-hand side (an array, or a ReducedRHS computing it when indexed).
     """
 
     delta: np.ndarray
     rank: np.ndarray
     E: ReducedRows
-    f: np.ndarray
+    f: np.ndarray | ReducedRHS
 
 
 def _det_solve(Bm: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -418,20 +418,60 @@ def _pattern_groups(pattern: np.ndarray) -> list[tuple[int, np.ndarray]]:
     return [(int(c), order[s:e]) for c, s, e in zip(codes, starts, ends, strict=True)]
 
 
+class ReducedRHS:
+    """The reduced right-hand sides f (N, m) of a FastResult, computed for the points asked
+    for (the repair windows take a few of them) instead of stored for all: f_k = (S b_k)[rows]
+    for a certified point, T_k S b_k for the others. Values set for some points (the targets
+    of bound-limited points) take their place. Indexing with an int array gives (K, m)."""
+
+    def __init__(self, fac: Factorization, b: np.ndarray):
+        self._fac, self._b = fac, b
+        self._set: dict[int, np.ndarray] = {}
+        self.shape = b.shape
+
+    def __getitem__(self, idx: np.ndarray) -> np.ndarray:
+        fac = self._fac
+        idx = np.asarray(idx, dtype=np.intp)
+        m = self.shape[1]
+        Sb = fac.S[None, :] * self._b[idx]
+        out = np.zeros((idx.size, m))
+        pat = fac.pattern[idx]
+        for code in np.unique(pat).tolist():
+            sel = np.flatnonzero(pat == code)
+            rows = _pattern_rows(code, m)
+            out[sel, : rows.size] = Sb[sel][:, rows]
+        if fac.special.size:
+            pos = np.minimum(np.searchsorted(fac.special, idx), fac.special.size - 1)
+            hit = fac.special[pos] == idx
+            r = fac.rhs_map.shape[1]
+            out[hit] = 0.0
+            out[hit, :r] = np.einsum("kij,kj->ki", fac.rhs_map[pos[hit]], Sb[hit])
+        if self._set:
+            for j, k in enumerate(idx.tolist()):
+                if k in self._set:
+                    out[j] = self._set[k]
+        return out
+
+    def __setitem__(self, idx: np.ndarray, values: np.ndarray) -> None:
+        for k, v in zip(np.asarray(idx).tolist(), np.asarray(values), strict=True):
+            self._set[int(k)] = np.array(v, dtype=float)
+
+
 def solve_factored(
-    fac: Factorization, b: np.ndarray, points: np.ndarray | None = None
+    fac: Factorization, b: np.ndarray, points: np.ndarray | None = None, lazy_rhs: bool = False
 ) -> FastResult:
     """Per-point optimum for right-hand sides b (N, m) with a factorization of A.
 
     points: (N,) bool, where delta is wanted (default: everywhere); elsewhere delta is 0, but
-    the reduced right-hand side f is computed for every point (a window may take any point).
+    the reduced right-hand side f is there for every point (a window may take any point): as an
+    (N, m) array, or with lazy_rhs as a `ReducedRHS` that computes it when indexed.
     """
     A, S, w = fac.A, fac.S, fac.w
     N, m, n = A.shape
     Sb = S[None, :] * b
     want = np.ones(N, dtype=bool) if points is None else np.asarray(points, dtype=bool)
     y = np.zeros((N, n))
-    f = Sb * ((fac.pattern[:, None] >> np.arange(m)[None, :]) & 1)
+    f = np.zeros((0, m)) if lazy_rhs else Sb * ((fac.pattern[:, None] >> np.arange(m)) & 1)
     # certified points: E_k = (S A_k)[rows], f_k = (S b_k)[rows], packed to the front
     is_special = np.zeros(N, dtype=bool)
     is_special[fac.special] = True
@@ -441,7 +481,7 @@ def solve_factored(
         rows = _pattern_rows(code, m)
         if rows.size == 0:
             continue
-        if rows.size < m:
+        if rows.size < m and not lazy_rhs:
             f[members] = 0.0
             f[members, : rows.size] = Sb[members][:, rows]
         members = members[want[members] & ~is_special[members]]
@@ -449,10 +489,11 @@ def solve_factored(
     fs = np.zeros((0, m))
     if fac.special.size:
         fs = np.einsum("kij,kj->ki", fac.rhs_map, Sb[fac.special])  # (Ns, r_max)
-        f_sp = np.zeros((fac.special.size, m))
-        f_sp[:, : fs.shape[1]] = fs
-        f[fac.special] = f_sp
-        del f_sp
+        if not lazy_rhs:
+            f_sp = np.zeros((fac.special.size, m))
+            f_sp[:, : fs.shape[1]] = fs
+            f[fac.special] = f_sp
+            del f_sp
         sp_want = want[fac.special]
         rk = fac.rank[fac.special]
         for r in np.unique(rk[sp_want]).tolist():
@@ -479,7 +520,8 @@ def solve_factored(
         r = cols.shape[1]
         fac.basis[pts, :r] = cols
         fac.signs[pts, :r] = sg
-    return FastResult(delta=y / w[None, :], rank=fac.rank, E=fac.E, f=f)
+    rhs: np.ndarray | ReducedRHS = ReducedRHS(fac, b) if lazy_rhs else f
+    return FastResult(delta=y / w[None, :], rank=fac.rank, E=fac.E, f=rhs)
 
 
 def free_residual(fac: Factorization, b: np.ndarray, idx: np.ndarray) -> np.ndarray:

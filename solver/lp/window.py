@@ -31,7 +31,7 @@ import scipy.sparse as sp
 from solver.lp.backends import Stage, solve_stage
 from solver.lp.chains import reduce_chains
 from solver.lp.direction import DIR_TOL, StepRules
-from solver.lp.fastpath import ReducedRows
+from solver.lp.fastpath import ReducedRHS, ReducedRows
 
 # Windows of this many points or more (a whole face pass or drilling section under an idle
 # rule) are nearly always relaxed: phase 1 runs first and decides, instead of an infeasible
@@ -58,7 +58,7 @@ class PathData:
     lower: np.ndarray
     upper: np.ndarray
     E: ReducedRows
-    target: np.ndarray
+    target: np.ndarray | ReducedRHS
     rank: np.ndarray
     rules: StepRules
     tau: float

@@ -351,3 +351,22 @@ def test_the_previous_basis_gives_the_optimum_of_a_nearby_rhs(m: int, n: int) ->
     # what it hands on is the basis of what it returns
     on = np.take_along_axis(y, cols2, axis=1)
     np.testing.assert_array_equal(np.sign(on).astype(np.int8), signs2)
+
+
+def test_the_lazy_right_hand_sides_are_the_stored_ones() -> None:
+    from solver.lp.fastpath import ReducedRHS, factorize, solve_factored
+
+    rng = np.random.default_rng(31)
+    A, b, S, w = _mixed_points(rng, 500)
+    fac = factorize(A, S, w, sigma_floor=0.05)
+    full = solve_factored(fac, b)
+    lazy = solve_factored(fac, b, lazy_rhs=True)
+    assert isinstance(lazy.f, ReducedRHS) and isinstance(full.f, np.ndarray)
+    np.testing.assert_array_equal(lazy.delta, full.delta)
+    idx = rng.permutation(500)[:123]
+    np.testing.assert_allclose(lazy.f[idx], full.f[idx], rtol=0, atol=1e-15)
+    # values set for some points take their place, the others are untouched
+    lazy.f[idx[:5]] = np.ones((5, 4))
+    got = lazy.f[idx]
+    np.testing.assert_array_equal(got[:5], np.ones((5, 4)))
+    np.testing.assert_allclose(got[5:], full.f[idx[5:]], rtol=0, atol=1e-15)
