@@ -275,7 +275,8 @@ def compensate_points(
     upper[is_fixed] = 0.0
     delta = np.zeros_like(q0)  # the free part; the correction is delta + imposed
     residual, residual_f = error, error_f
-    del error  # computed again for the outcome: not held while the steps solve (memory)
+    # computed again for the outcome: not held while the steps solve (memory)
+    del error, error_f
     if np.any(imposed):
         residual, _ = _chunked_twist(k, q0, q0 + imposed)
         residual_f = R.apply(residual)
@@ -351,7 +352,7 @@ def compensate_points(
                 # in delta's buffer: the step's old correction is not needed again (memory)
                 keep = np.clip(delta, lower, upper, out=delta)
                 keep[~kept_rows] = np.nan
-            del residual  # recomputed after the step (memory: not held while it solves)
+            del residual, residual_f  # recomputed after the step (memory: not while it solves)
             # compensability: a direction that needs over ratio_threshold times its (scaled)
             # size in weighted correction is flagged singular and left, never forced
             release_free_memory()  # the temporaries of the step before, ahead of the solve
@@ -408,6 +409,8 @@ def compensate_points(
             break
 
     del A, A_lp, factor, b, problem  # the steps' arrays: not held for the outcome
+    error, _ = _chunked_twist(k, q0, q0)
+    error_f = R.apply(error)
     cancelled = np.all((np.abs(residual_f) <= tol) | ~relevant, axis=1)
     cause = np.where(
         cancelled, CAUSE_NONE, np.where(status == lp.problem.STATUS_SINGULAR, CAUSE_SINGULAR,
@@ -438,7 +441,6 @@ def compensate_points(
         "reversal_held": np.asarray(reversal_held, dtype=bool),
         "outside_calibration": outside_cal,
     }
-    error, _ = _chunked_twist(k, q0, q0)
     return Outcome(
         strategy, commands, correction, error, residual, error_f, residual_f, relevant,
         ratio_lin, ratio_ang, cause, flags, iterations,
