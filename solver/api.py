@@ -303,7 +303,7 @@ def compensate_program(
     )
     known = known_positions(program, machine.axis_names, prog.line)
     prog.release_scan()  # made again for writing: not held while the points are compensated
-    release_free_memory()  # the parser's temporaries
+    release_free_memory(len(prog.line))  # the parser's temporaries
     step = None if progress is None else (lambda f: progress(0.1 + 0.7 * f))
     if strategy == "optimized":
         # one solve: the cycle condition enters the LP as hold rules

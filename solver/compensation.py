@@ -355,7 +355,7 @@ def compensate_points(
             del residual, residual_f  # recomputed after the step (memory: not while it solves)
             # compensability: a direction that needs over ratio_threshold times its (scaled)
             # size in weighted correction is flagged singular and left, never forced
-            release_free_memory()  # the temporaries of the step before, ahead of the solve
+            release_free_memory(n_pts)  # the step before's temporaries, ahead of the solve
             sol = lp.solve(
                 problem, backend=settings.backend, sigma_floor=1.0 / settings.ratio_threshold,
                 keep=keep, factor=factor, rules=rules,

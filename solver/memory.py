@@ -23,9 +23,15 @@ if sys.platform.startswith("linux"):
         _trim = None
 
 
-def release_free_memory() -> bool:
-    """Return the heap's free pages to the system; whether that could be asked for."""
-    if _trim is None:
+# Below this many points the heap stays small, and pages handed back are faulted in again by
+# the next phase (3-4 % of the time at 10^5 points): no trim then.
+TRIM_MIN_POINTS = 250_000
+
+
+def release_free_memory(points: int | None = None) -> bool:
+    """Return the heap's free pages to the system (for a computation on `points` points: only
+    from TRIM_MIN_POINTS on; None: always); whether that was asked for."""
+    if _trim is None or (points is not None and points < TRIM_MIN_POINTS):
         return False
     _trim(0)
     return True

@@ -199,7 +199,7 @@ def solve(
     res_free_sp = np.einsum("kij,kj->ki", p.A[sp], delta[sp]) - p.b[sp]
     if keep is not None:
         delta[kept] = keep[kept]
-    release_free_memory()  # the fast path's temporaries
+    release_free_memory(N)  # the fast path's temporaries
     general = np.zeros(N, dtype=bool)
     held = np.zeros(N, dtype=bool)
     scaled_tol = p.row_scale * p.row_tol
@@ -229,7 +229,7 @@ def solve(
     if coupled and N > 1:
         repaired = np.zeros(N, dtype=bool)
         _repair(data, delta, backend, int(window), general, repaired, threads)
-        release_free_memory()  # what the windows' problems and solvers left in the heap
+        release_free_memory(N)  # what the windows' problems and solvers left in the heap
         # reversal_held: in a repaired window and next to a binding direction rule.
         act = direction.active(data.rules, delta).any(axis=1)
         touch = np.zeros(N, dtype=bool)

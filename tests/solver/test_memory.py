@@ -31,3 +31,10 @@ def test_freed_heap_pages_go_back_to_the_system() -> None:
     after = _rss_kb()
     assert before - after > 60_000, (before, after)
     assert last.sum() == 8192.0
+
+
+def test_small_computations_are_not_trimmed() -> None:
+    from solver.memory import TRIM_MIN_POINTS
+
+    assert not release_free_memory(TRIM_MIN_POINTS - 1)
+    assert release_free_memory(TRIM_MIN_POINTS) == sys.platform.startswith("linux")
