@@ -141,10 +141,26 @@ class Outcome:
 def _chunked_twist(k: Kinematics, q_desired: Array, q_command: Array) -> tuple[Array, Array]:
     if len(q_desired) == 0:
         return np.zeros((0, 6)), np.zeros(0, dtype=bool)
-    parts = thread_map(lambda s: k.residual_twist(q_desired[s : s + CHUNK],
-                                                  q_command[s : s + CHUNK]),
-                       range(0, len(q_desired), CHUNK))  # fmt: skip
-    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+    n_pts = len(q_desired)
+    twist = np.empty((n_pts, 6))
+    outside = np.empty(n_pts, dtype=bool)
+
+    def one(s: int) -> None:  # each batch writes its own rows: no list of parts to join
+        twist[s : s + CHUNK], outside[s : s + CHUNK] = k.residual_twist(
+            q_desired[s : s + CHUNK], q_command[s : s + CHUNK]
+        )
+
+    thread_map(one, range(0, n_pts, CHUNK))
+    return twist, outside
+
+
+def _rhs(A: Array, delta: Array, residual_f: Array, relevant: Array) -> Array:
+    """(A delta - residual_f) on the relevant rows, (N, 6), formed in place (no temporaries
+    of that size: 48 MB each at 10^6 points)."""
+    b: Array = np.einsum("nij,nj->ni", A, delta)
+    b -= residual_f
+    b *= relevant
+    return b
 
 
 def _chunked_jacobian(k: Kinematics, q: Array) -> Array:
@@ -318,7 +334,7 @@ def compensate_points(
         # nonlinear remainder at every point the constraints leave alone, and the next one
         # only has to solve again the few windows around points still unsettled.
         for _ in range(PRE_ITERATIONS):
-            b = (np.einsum("nij,nj->ni", A, delta) - residual_f) * relevant
+            b = _rhs(A, delta, residual_f, relevant)
             b[quiet] = 0.0
             free = lp.fastpath.solve_factored(factor, b if every else b[:, rows]).delta
             delta = np.clip(free, lower, upper)
@@ -335,7 +351,7 @@ def compensate_points(
                                         settings.direction_constraints, hold_steps)  # fmt: skip
     # a program without motion has nothing to solve (and the LP layer wants a toolpath)
     for iterations in range(1, MAX_ITERATIONS + 1 if n_pts else 1):
-        b = (np.einsum("nij,nj->ni", A, delta) - residual_f) * relevant
+        b = _rhs(A, delta, residual_f, relevant)
         b[quiet] = 0.0
         if strategy == "optimized":
             problem = lp.CompensationLP(
