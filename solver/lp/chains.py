@@ -14,8 +14,8 @@ path): the pairs (x_p, x_q) that some values in between complete are those with
 (L_jq = sum of l_s for s = j .. q-1.) So the phase sees only the costed variables, with the
 same optimum; the window's first and last point are always kept (their values are compared
 with the frozen neighbours). l_s is finite or -inf and u_s finite or +inf, so sums never meet
-inf - inf; they are taken from prefix sums of the finite parts (rounding ~1e-16 of the summed
-steps, far below the rules' tolerance).
+inf - inf; they are differences of prefix sums of the finite parts taken in extended precision
+(rounding ~1e-16 of a segment's own steps, far below the rules' tolerance).
 """
 
 from __future__ import annotations
@@ -73,13 +73,16 @@ def reduce_chains(
         pos = np.flatnonzero(kept[:, i])
         lo, hi = step_lo[:, i], step_hi[:, i]
         lo_inf, hi_inf = np.isneginf(lo), np.isposinf(hi)
-        Pl = np.concatenate([[0.0], np.cumsum(np.where(lo_inf, 0.0, lo))])  # (K,)
-        Pu = np.concatenate([[0.0], np.cumsum(np.where(hi_inf, 0.0, hi))])
+        # prefix sums of the finite parts in extended precision: a difference of two is then
+        # as exact as the sum of its own steps (in float64 a window of 10^6 steps of a few mm
+        # would leave ~1e-9 mm, the rules' tolerance)
+        Pl = _prefix(np.where(lo_inf, 0.0, lo))  # (K,)
+        Pu = _prefix(np.where(hi_inf, 0.0, hi))
         Cl = np.concatenate([[0], np.cumsum(lo_inf)])
         Cu = np.concatenate([[0], np.cumsum(hi_inf)])
         p, q = pos[:-1], pos[1:]  # consecutive kept points: one segment each
-        L = np.where(Cl[q] == Cl[p], Pl[q] - Pl[p], -np.inf)
-        U = np.where(Cu[q] == Cu[p], Pu[q] - Pu[p], np.inf)
+        L = np.where(Cl[q] == Cl[p], _f(Pl[q] - Pl[p]), -np.inf)
+        U = np.where(Cu[q] == Cu[p], _f(Pu[q] - Pu[p]), np.inf)
         lb_q = np.full(p.size, -np.inf)
         ub_q = np.full(p.size, np.inf)
         lb_p = np.full(p.size, -np.inf)
@@ -90,10 +93,10 @@ def reduce_chains(
             qj, pj = q[seg], p[seg]
             lbj, ubj = lb[inner, i], ub[inner, i]
             with np.errstate(invalid="ignore"):
-                t_a = np.where(Cl[qj] == Cl[inner], lbj + (Pl[qj] - Pl[inner]), -np.inf)
-                t_b = np.where(Cu[qj] == Cu[inner], ubj + (Pu[qj] - Pu[inner]), np.inf)
-                t_c = np.where(Cu[inner] == Cu[pj], lbj - (Pu[inner] - Pu[pj]), -np.inf)
-                t_d = np.where(Cl[inner] == Cl[pj], ubj - (Pl[inner] - Pl[pj]), np.inf)
+                t_a = np.where(Cl[qj] == Cl[inner], lbj + _f(Pl[qj] - Pl[inner]), -np.inf)
+                t_b = np.where(Cu[qj] == Cu[inner], ubj + _f(Pu[qj] - Pu[inner]), np.inf)
+                t_c = np.where(Cu[inner] == Cu[pj], lbj - _f(Pu[inner] - Pu[pj]), -np.inf)
+                t_d = np.where(Cl[inner] == Cl[pj], ubj - _f(Pl[inner] - Pl[pj]), np.inf)
             np.maximum.at(lb_q, seg, t_a)
             np.minimum.at(ub_q, seg, t_b)
             np.maximum.at(lb_p, seg, t_c)
@@ -113,6 +116,19 @@ def reduce_chains(
     G, h = _difference_rows(g_rows, v)
     H, g = _difference_rows(e_rows, v)
     return ReducedChains(kept, G, h, H, g, new_lb, new_ub)
+
+
+def _prefix(x: np.ndarray) -> np.ndarray:
+    """(K,) sums x[0] + ... + x[j-1] of x (K-1,) in numpy's extended precision (80-bit on
+    x86; where longdouble is float64 this is a float64 cumsum)."""
+    out: np.ndarray = np.concatenate([np.zeros(1, dtype=np.longdouble),
+                                      np.cumsum(x, dtype=np.longdouble)])  # fmt: skip
+    return out
+
+
+def _f(x: np.ndarray) -> np.ndarray:
+    out: np.ndarray = np.asarray(x, dtype=float)
+    return out
 
 
 def _difference_rows(

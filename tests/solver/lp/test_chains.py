@@ -170,3 +170,30 @@ def test_a_relaxed_window_with_zero_cost_variables_is_the_global_lexicographic_o
         )
         assert lp.status == 0, lp.message
         assert float(w @ np.abs(sol.delta.ravel())) == pytest.approx(lp.fun, rel=1e-7)
+
+
+def test_long_chains_keep_the_rounding_of_their_segments() -> None:
+    # 10^5 forward steps of a few mm (a long window): the derived step bound between two kept
+    # points near the end is the sum of their own steps, to the last bits (a prefix sum over
+    # the whole window would be off by ~1e-10 there)
+    import math
+
+    rng = np.random.default_rng(40)
+    K = 100_001
+    steps = rng.uniform(1.0, 9.0, K - 1)
+    lo = -steps[:, None]  # moving forward: x_{k+1} - x_k >= -step
+    hi = np.full((K - 1, 1), np.inf)
+    lb, ub = np.full((K, 1), -1.0), np.full((K, 1), 1.0)
+    costed = np.zeros((K, 1), dtype=bool)
+    costed[[K - 301, K - 101]] = True
+    red = reduce_chains(lo, hi, lb, ub, costed)
+    kept = np.flatnonzero(red.kept[:, 0])
+    assert kept.tolist() == [0, K - 301, K - 101, K - 1]
+    G = red.G.toarray()
+    row = np.flatnonzero((G[:, 2] == -1.0) & (G[:, 1] == 1.0))  # x_p - x_q <= -L
+    assert row.size == 1
+    L = -red.h[row[0]]
+    exact = -math.fsum(steps[K - 301 : K - 101])
+    # extended precision where numpy has it (x86: 80-bit); float64 alone leaves ~1e-13 here
+    extended = np.finfo(np.longdouble).eps < 1e-18
+    assert abs(L - exact) <= (1e-14 if extended else 1e-9) * abs(exact)
