@@ -385,7 +385,9 @@ def compensate_points(
                 sol.general[same] = general[same]
             status, reversal_held, general = sol.status, sol.reversal_held, sol.general
             left = np.abs(sol.residual) > tol[rows]  # the components the LP leaves
-            del sol  # its arrays are not needed while the next step solves
+            # not needed for the nonlinear check that follows (memory)
+            del sol
+            problem, b = None, np.zeros((0, 6))
         else:
             # the seed's regular compensation: Gauss-Newton, Jacobian at the current commands
             if iterations > 1:
