@@ -177,23 +177,15 @@ def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     )
 
 
-def best_basic(Mr: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-1-norm basic solution of Mr y = c, for full-row-rank stacks.
+def _best_basic(Mr: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least-1-norm basic solution of Mr y = c, for full-row-rank stacks: all C(n, r) bases.
 
-    Mr: (G, r, n) with r <= n, c: (G, r). Returns y (G, n) and sum_B det(Mr_B)^2 (G,)
-    (= det(Mr Mr^T) by Cauchy-Binet, used to certify the rank).
+    Mr: (G, r, n) with r <= n, c: (G, r). Returns y (G, n), the chosen basis's columns (G, r)
+    (-1 where there is none) and y on them (G, r).
     """
-    y, detsum, _, _ = _best_basic(Mr, c)
-    return y, detsum
-
-
-def _best_basic(
-    Mr: np.ndarray, c: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """best_basic, and the chosen basis: columns (G, r) (-1 where none) and y on them (G, r)."""
     G, r, n = Mr.shape
     if r == 0:
-        return np.zeros((G, n)), np.ones(G), np.zeros((G, 0), dtype=np.intp), np.zeros((G, 0))
+        return np.zeros((G, n)), np.zeros((G, 0), dtype=np.intp), np.zeros((G, 0))
     combos = np.array(list(itertools.combinations(range(n), r)), dtype=np.intp)  # (nb, r)
     # Per-basis arrays in (nb, ..., G) layout: reductions and masks run over contiguous rows.
     if r == 3:
@@ -215,7 +207,7 @@ def _best_basic(
     no_basis = ~np.isfinite(obj[best, rows])
     y[no_basis] = 0.0
     cols[no_basis] = -1
-    return y, np.einsum("bg,bg->g", det, det), cols, xb
+    return y, cols, xb
 
 
 def _refined(Mr: np.ndarray, c: np.ndarray, cols: np.ndarray, xb: np.ndarray) -> np.ndarray:
@@ -231,7 +223,8 @@ def _refined(Mr: np.ndarray, c: np.ndarray, cols: np.ndarray, xb: np.ndarray) ->
 def best_basic_from(
     Mr: np.ndarray, c: np.ndarray, cols: np.ndarray, signs: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """best_basic, trying each point's previous optimal basis first.
+    """The least-1-norm basic solution (`_best_basic`), trying each point's previous optimal
+    basis first.
 
     cols (G, r) int (-1: none) and signs (G, r) int8 of y on them: an optimal basis whose
     solution had no zero keeps a dual certificate that depends on Mr and the signs only, so
@@ -260,7 +253,7 @@ def best_basic_from(
             done[k] = True
     rest = np.flatnonzero(~done)
     if rest.size:
-        yr, _, cr, xr = _best_basic(Mr[rest], c[rest])
+        yr, cr, xr = _best_basic(Mr[rest], c[rest])
         y[rest] = yr
         cols_out[rest] = cr
         signs_out[rest] = np.where(cr >= 0, np.sign(xr), 0).astype(np.int8)

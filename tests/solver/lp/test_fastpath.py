@@ -325,7 +325,7 @@ def test_the_previous_basis_gives_the_optimum_of_a_nearby_rhs(m: int, n: int) ->
     rng = np.random.default_rng(30 + 7 * m + n)
     p = random_points(rng, 400, m, n)
     M = p.A / p.weights[None, None, :]
-    _, _, cols, xb = fp._best_basic(M, p.b)
+    _, cols, xb = fp._best_basic(M, p.b)
     signs = np.sign(xb).astype(np.int8)
     b2 = p.b * (1 + 1e-4 * rng.normal(size=p.b.shape))  # the next step's small change
     b2[:40] = rng.normal(size=(40, m))  # and some points whose basis changes
