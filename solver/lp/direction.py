@@ -154,7 +154,7 @@ def window_feasible(
     if end <= a:
         return True
     first = max(a - 1, 0)
-    dmin, dmax = _step_bounds(rules, slice(first, end - 1))
+    dmin, dmax = step_bounds(rules, slice(first, end - 1))
     M = end - a
     # lo and hi chains side by side as (M, 2n), hi negated: one min-plus scan is a max-plus
     # scan of the negated values, and one scan over both halves the numpy call overhead
@@ -178,7 +178,7 @@ def window_feasible(
     return True
 
 
-def _step_bounds(rules: StepRules, ks: slice) -> tuple[np.ndarray, np.ndarray]:
+def step_bounds(rules: StepRules, ks: slice) -> tuple[np.ndarray, np.ndarray]:
     """(dmin, dmax), each (len(ks), n): bounds of d = delta[k + 1] - delta[k] on steps ks.
 
     sign * (const + d) >= 0 gives d >= -const (sign > 0) or d <= -const (sign < 0); a hold

@@ -30,7 +30,7 @@ import scipy.sparse as sp
 
 from solver.lp.backends import Stage, solve_stage
 from solver.lp.chains import reduce_chains
-from solver.lp.direction import DIR_TOL, StepRules
+from solver.lp.direction import DIR_TOL, StepRules, step_bounds
 from solver.lp.fastpath import ReducedRHS, ReducedRows
 
 # Windows of this many points or more (a whole face pass or drilling section under an idle
@@ -352,11 +352,8 @@ def _phase1_reduced(
     a, b = window
     N, n = delta.shape
     K = b - a
-    r = data.rules
-    s0, s1 = max(a - 1, 0), min(b, N - 1)  # the steps that touch the window
-    hold, sign, const = r.hold[s0:s1], r.sign[s0:s1], r.const[s0:s1]
-    lo = np.where(hold, 0.0, np.where(sign > 0, -const, -np.inf))  # bounds of the step
-    hi = np.where(hold, 0.0, np.where(sign < 0, -const, np.inf))
+    # bounds of d = delta[k + 1] - delta[k] on the steps that touch the window
+    lo, hi = step_bounds(data.rules, slice(max(a - 1, 0), min(b, N - 1)))
     lb = data.lower[a:b].copy()
     ub = data.upper[a:b].copy()
     if a > 0:  # step a-1 from the frozen delta[a-1]
