@@ -464,8 +464,6 @@ def solve_factored(
     Sb = S[None, :] * b
     want = np.ones(N, dtype=bool) if points is None else np.asarray(points, dtype=bool)
     y = np.zeros((N, n))
-    f = np.zeros((0, m)) if lazy_rhs else Sb * ((fac.pattern[:, None] >> np.arange(m)) & 1)
-    # certified points: E_k = (S A_k)[rows], f_k = (S b_k)[rows], packed to the front
     is_special = np.zeros(N, dtype=bool)
     is_special[fac.special] = True
     # batches (points, rows or rank, kind), solved side by side
@@ -474,19 +472,11 @@ def solve_factored(
         rows = _pattern_rows(code, m)
         if rows.size == 0:
             continue
-        if rows.size < m and not lazy_rhs:
-            f[members] = 0.0
-            f[members, : rows.size] = Sb[members][:, rows]
         members = members[want[members] & ~is_special[members]]
         jobs += [(members[s : s + CHUNK], rows, True) for s in range(0, members.size, CHUNK)]
     fs = np.zeros((0, m))
     if fac.special.size:
         fs = np.einsum("kij,kj->ki", fac.rhs_map, Sb[fac.special])  # (Ns, r_max)
-        if not lazy_rhs:
-            f_sp = np.zeros((fac.special.size, m))
-            f_sp[:, : fs.shape[1]] = fs
-            f[fac.special] = f_sp
-            del f_sp
         sp_want = want[fac.special]
         rk = fac.rank[fac.special]
         for r in np.unique(rk[sp_want]).tolist():
@@ -513,7 +503,9 @@ def solve_factored(
         r = cols.shape[1]
         fac.basis[pts, :r] = cols
         fac.signs[pts, :r] = sg
-    rhs: np.ndarray | ReducedRHS = ReducedRHS(fac, b) if lazy_rhs else f
+    rhs: np.ndarray | ReducedRHS = ReducedRHS(fac, b)
+    if not lazy_rhs:
+        rhs = rhs[np.arange(N)]
     return FastResult(delta=y / w[None, :], rank=fac.rank, E=fac.E, f=rhs)
 
 
