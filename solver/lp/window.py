@@ -32,6 +32,7 @@ from solver.lp.backends import Stage, solve_stage
 from solver.lp.chains import reduce_chains
 from solver.lp.direction import DIR_TOL, StepRules, step_bounds
 from solver.lp.fastpath import ReducedRHS, ReducedRows
+from solver.lp.separable import solve_l1_split
 
 # Windows of this many points or more (a whole face pass or drilling section under an idle
 # rule) are nearly always relaxed: phase 1 runs first and decides, instead of an infeasible
@@ -209,14 +210,14 @@ def solve_points(
             sp.vstack([G, Ept, -Ept], format="csr"),
             np.concatenate([h, reached + data.tau, -reached + data.tau]), lb, ub,
         )  # fmt: skip
-        d2 = solve_stage(phase2, backend)
+        d2 = solve_l1_split(phase2, backend)
     if d2 is None and kept1 is not None:
         # the reduced phase 1 left its eliminated variables at 0: complete them (any feasible
         # values do: the kept ones fix the residual)
         fix = sp.identity(v, format="csr")[np.flatnonzero(kept1)]
         fill = Stage(K, n, w, None, None, sp.vstack([fix, H], format="csr"),
                      np.concatenate([d1[kept1], g]), G, h, lb, ub)  # fmt: skip
-        full = solve_stage(fill, backend)
+        full = solve_l1_split(fill, backend)
         if full is None:
             return PointsResult("infeasible", None)
         d1 = _clip(full, lb, ub)
@@ -251,7 +252,7 @@ def _solve_l1(
             return d
     stage = Stage(K, n, np.tile(data.w, K), None, None, sp.vstack([Ept, H], format="csr"),
                   np.concatenate([rhs, g]), G, h, lb, ub)  # fmt: skip
-    return solve_stage(stage, backend)
+    return solve_l1_split(stage, backend)
 
 
 def _l1_determined(
@@ -316,7 +317,7 @@ def _l1_determined(
     stage = Stage(v, 1, np.tile(data.w, K)[free], None, None,
                   sp.vstack([Ef, Hf], format="csr"), np.concatenate([ef, gf]), Gf, hf,
                   lb[free], ub[free])  # fmt: skip
-    z = solve_stage(stage, backend)
+    z = solve_l1_split(stage, backend)
     if z is None:
         return None
     d = xv.copy()
