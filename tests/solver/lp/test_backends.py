@@ -228,3 +228,49 @@ def test_highs_is_silent_and_solves_windows_side_by_side(capfd: pytest.CaptureFi
         np.testing.assert_array_equal(d, ref)
     out, err = capfd.readouterr()  # file-descriptor level: HiGHS logs from C++
     assert out == "" and err == ""
+
+
+def test_clarabel_without_refinement_meets_the_refined_optimum() -> None:
+    """The unrefined first run is accepted only as Solved at the same tolerances: its phase-1
+    value equals the refined run's and that of cvxpy's own encoding of the stage to 1e-9."""
+    for seed in range(3):
+        stage, _, _ = _random_window(200 + seed)
+        rng = np.random.default_rng(seed)
+        r = stage.beq + rng.normal(size=stage.beq.size) * 0.02
+        lsq = Stage(
+            stage.K, stage.n, None, sp.csr_matrix(stage.Aeq), r,
+            sp.csr_matrix((0, stage.K * stage.n)), np.zeros(0), stage.G, stage.h,
+            stage.lb, stage.ub,
+        )  # fmt: skip
+        qp = backends.to_sparse_qp(lsq, normal=True)
+        plain = backends._clarabel_run(qp, refine=False)
+        refined = backends._clarabel_run(qp, refine=True)
+        ref = solve_stage(lsq, "cvxpy")
+        assert plain is not None and refined is not None and ref is not None
+        f = [float(np.sum((lsq.R @ z[: qp.nd] - r) ** 2)) for z in (plain, refined, ref)]
+        assert abs(f[0] - f[1]) <= 1e-9 * f[1] + 1e-14
+        assert abs(f[0] - f[2]) <= 1e-9 * f[2] + 1e-14
+
+
+def test_clarabel_verdicts_of_the_unrefined_run_are_confirmed(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Inaccurate or infeasible without refinement: the refined run decides."""
+    calls: list[bool] = []
+    answer = np.arange(3.0)
+
+    def fake(qp: SparseQP, refine: bool) -> np.ndarray | None:
+        calls.append(refine)
+        if not refine:
+            if mode == "inaccurate":
+                raise backends._InaccurateError("unrefined run inaccurate")
+            return None if mode == "infeasible" else answer + 1
+        return answer
+
+    monkeypatch.setattr(backends, "_clarabel_run", fake)
+    qp = None  # not looked at by the fake
+    for mode, expected in (("inaccurate", answer), ("infeasible", answer), ("ok", answer + 1)):
+        calls.clear()
+        z = backends._clarabel(qp)  # type: ignore[arg-type]
+        assert z is not None and z.tolist() == expected.tolist(), mode
+        assert calls == ([False, True] if mode != "ok" else [False]), mode
