@@ -24,6 +24,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from solver.lp.backends import Stage, solve_stage
+from solver.lp.sparse_rows import select
 
 # Below this many variables splitting costs about what it saves (a few sparse products).
 SPLIT_MIN = 30
@@ -48,6 +49,16 @@ def _row_max(M: sp.csr_matrix, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
     return np.bincount(rows, weights=contrib, minlength=M.shape[0])
 
 
+def _without_zeros(M: sp.spmatrix) -> sp.csr_matrix:
+    """M as CSR without explicit zeros (a copy only when it has some: the caller's matrix is
+    not changed)."""
+    out = sp.csr_matrix(M)
+    if np.any(out.data == 0):
+        out = out.copy()
+        out.eliminate_zeros()
+    return out
+
+
 def _edges(M: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
     """Pairs of consecutive columns within each row of M: a path through each row's variables
     (enough for connectivity)."""
@@ -70,12 +81,10 @@ def split_zero(stage: Stage) -> Split | None:
     assert stage.weights is not None
     v = stage.K * stage.n
     lb, ub, w = stage.lb, stage.ub, stage.weights
-    G = sp.csr_matrix(stage.G)
-    Aeq = sp.csr_matrix(stage.Aeq)
-    G.eliminate_zeros()
-    Aeq.eliminate_zeros()
+    G = _without_zeros(stage.G)
+    Aeq = _without_zeros(stage.Aeq)
     keep_g = _row_max(G, lb, ub) > stage.h  # rows some point of the box violates
-    G = G[keep_g]
+    G = select(G, rows=keep_g)
     h = stage.h[keep_g]
     empty_g = np.diff(G.indptr) == 0
     empty_e = np.diff(Aeq.indptr) == 0
@@ -102,7 +111,7 @@ def split_zero(stage: Stage) -> Split | None:
     e_rows[np.flatnonzero(~empty_e)] = live[e_first]
     reduced = Stage(
         int(live.sum()), 1, w[live], None, None,
-        Aeq[e_rows][:, live], stage.beq[e_rows], G[g_rows][:, live], h[g_rows],
+        select(Aeq, e_rows, live), stage.beq[e_rows], select(G, g_rows, live), h[g_rows],
         lb[live], ub[live],
     )  # fmt: skip
     return Split(live, reduced)

@@ -33,6 +33,7 @@ from solver.lp.chains import reduce_chains
 from solver.lp.direction import DIR_TOL, StepRules, step_bounds
 from solver.lp.fastpath import ReducedRHS, ReducedRows
 from solver.lp.separable import solve_l1_split
+from solver.lp.sparse_rows import csr, nonempty, select
 
 # Windows of this many points or more (a whole face pass or drilling section under an idle
 # rule) are nearly always relaxed: phase 1 runs first and decides, instead of an infeasible
@@ -89,10 +90,9 @@ def _point_rows(
     keep = np.arange(m)[None, :] < data.rank[idx][:, None]  # (K, m)
     kk, jj = np.nonzero(keep)
     q = kk.size
-    rows = np.repeat(np.arange(q), n)
     cols = (kk[:, None] * n + np.arange(n)[None, :]).reshape(-1)
     vals = data.E[idx][kk, jj, :].reshape(-1)
-    M = sp.csr_matrix((vals, (rows, cols)), shape=(q, K * n))
+    M = csr(vals, cols, np.arange(0, q * n + 1, n), (q, K * n))  # n entries per row
     return M, rhs[kk, jj], kk
 
 
@@ -107,9 +107,8 @@ def _residual_rows(data: PathData, idx: np.ndarray) -> tuple[sp.csr_matrix, np.n
     SA = data.S[None, :, None] * data.A[idx]
     kk, jj = np.nonzero(np.any(SA != 0, axis=2))
     p = kk.size
-    rows = np.repeat(np.arange(p), n)
     cols = (kk[:, None] * n + np.arange(n)[None, :]).reshape(-1)
-    R = sp.csr_matrix((SA[kk, jj, :].reshape(-1), (rows, cols)), shape=(p, K * n))
+    R = csr(SA[kk, jj, :].reshape(-1), cols, np.arange(0, p * n + 1, n), (p, K * n))
     return R, data.S[jj] * data.b[idx[kk], jj]
 
 
@@ -132,29 +131,30 @@ def _direction_rows(
     ss, ii = np.nonzero((sign != 0) | hold)
     k_prev = steps[ss] - a  # local index of the earlier point (-1 = frozen)
     k_next = k_prev + 1  # local index of the later point (K = frozen)
-    coef_rows: list[np.ndarray] = []
-    coef_cols: list[np.ndarray] = []
-    coef_vals: list[np.ndarray] = []
     # Row t: sign * (const + x_next - x_prev) >= 0 with frozen parts folded into rhs.
-    t = np.arange(ss.size)
     sg = np.where(hold[ss, ii], 1.0, sign[ss, ii])
     rhs = np.where(hold[ss, ii], 0.0, sign[ss, ii] * const[ss, ii])
     in_prev = k_prev >= 0
     in_next = k_next < K
-    coef_rows += [t[in_prev], t[in_next]]
-    coef_cols += [k_prev[in_prev] * n + ii[in_prev], k_next[in_next] * n + ii[in_next]]
-    coef_vals += [sg[in_prev], -sg[in_next]]
+    # row t holds +sg at x_prev (if in the window), then -sg at x_next (if in the window)
+    indptr = np.zeros(ss.size + 1, dtype=np.int64)
+    np.cumsum(in_prev.astype(np.int64) + in_next, out=indptr[1:])
+    indices = np.empty(int(indptr[-1]), dtype=np.int64)
+    vals = np.empty(indices.size)
+    at_prev = indptr[:-1][in_prev]
+    at_next = (indptr[:-1] + in_prev)[in_next]
+    indices[at_prev] = k_prev[in_prev] * n + ii[in_prev]
+    vals[at_prev] = sg[in_prev]
+    indices[at_next] = k_next[in_next] * n + ii[in_next]
+    vals[at_next] = -sg[in_next]
     frozen_prev = np.where(in_prev, 0.0, delta[np.clip(a - 1, 0, N - 1), ii])
     frozen_next = np.where(in_next, 0.0, delta[np.clip(b, 0, N - 1), ii])
     # -sg * (x_next - x_prev) <= sg*const  ->  move frozen terms: +sg*frozen_next - sg*frozen_prev
     rhs = rhs + sg * frozen_next - sg * frozen_prev
-    M = sp.csr_matrix(
-        (np.concatenate(coef_vals), (np.concatenate(coef_rows), np.concatenate(coef_cols))),
-        shape=(ss.size, K * n),
-    )
+    M = csr(vals, indices, indptr, (ss.size, K * n))
     is_hold = hold[ss, ii]
     # For a hold the row reads x_prev - x_next = frozen_next - frozen_prev  (rhs with const 0).
-    return M[~is_hold], rhs[~is_hold], M[is_hold], rhs[is_hold]
+    return select(M, rows=~is_hold), rhs[~is_hold], select(M, rows=is_hold), rhs[is_hold]
 
 
 def solve_points(
@@ -310,7 +310,7 @@ def _l1_determined(
     if np.any(h_left < -tol) or np.any(np.abs(g_left) > tol):
         return None  # the fixed values break a direction rule between them
     rows = ~det[row_point]
-    Ef, ef, _ = _without(Ept[rows], rhs[rows], fixed, free, xv)
+    Ef, ef, _ = _without(select(Ept, rows=rows), rhs[rows], fixed, free, xv)
     v = int(free.sum())
     if v == 0:
         return xv  # every variable fixed, and no rule or bound broken (checked above)
@@ -331,11 +331,11 @@ def _without(
     """Rows M d (relation) rhs with the fixed variables moved to the right-hand side: the rows
     that keep a free variable (over the free ones) with their rhs, and the rhs left on the rows
     that lost every variable (relation 0 (relation) rhs_left)."""
-    Mc = M.tocsc()
-    Mf = Mc[:, free].tocsr()
-    r2 = rhs - Mc[:, fixed] @ x[fixed]
-    has = np.diff(Mf.indptr) > 0
-    return Mf[has], r2[has], r2[~has]
+    Mf = select(M, cols=free)
+    # free entries of x count as 0 (in each row the fixed terms add up in the same order)
+    r2 = rhs - M @ np.where(fixed, x, 0.0)
+    has = nonempty(Mf)
+    return select(Mf, rows=has), r2[has], r2[~has]
 
 
 def _phase1_reduced(
