@@ -216,7 +216,16 @@ def _refined(Mr: np.ndarray, c: np.ndarray, cols: np.ndarray, xb: np.ndarray) ->
     rule is not backward stable, one refinement makes the residual ~ machine precision."""
     sel = np.take_along_axis(Mr, cols[:, None, :], axis=2)  # (G, r, r) chosen basis
     corr = c - np.einsum("gij,gj->gi", sel, xb)
-    _, dx = _det_solve(sel, corr)
+    dx = None
+    if sel.shape[-1] > 3 and sel.shape[0]:
+        # LAPACK's solve alone (no det: the bases were chosen with det != 0); only a stack
+        # with an exactly singular matrix (a point without basis) needs the guarded path
+        try:
+            dx = np.linalg.solve(sel, corr[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            dx = None
+    if dx is None:
+        _, dx = _det_solve(sel, corr)
     out: np.ndarray = xb + np.where(np.isfinite(dx), dx, 0.0)
     return out
 

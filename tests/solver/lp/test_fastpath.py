@@ -370,3 +370,26 @@ def test_the_lazy_right_hand_sides_are_the_stored_ones() -> None:
     got = lazy.f[idx]
     np.testing.assert_array_equal(got[:5], np.ones((5, 4)))
     np.testing.assert_allclose(got[5:], full.f[idx[5:]], rtol=0, atol=1e-15)
+
+
+def test_refinement_of_rank_4_stacks_with_a_singular_basis() -> None:
+    """`_refined` solves r > 3 stacks by LAPACK alone; a stack holding an exactly singular
+    basis (a point without one) takes the guarded path: that point is left as it was, the
+    others are refined exactly as the guarded path refines them."""
+    from solver.lp import fastpath as fp
+
+    rng = np.random.default_rng(3)
+    G, r, n = 6, 4, 5
+    Mr = rng.normal(size=(G, r, n))
+    cols = np.tile(np.arange(r), (G, 1))
+    c = rng.normal(size=(G, r))
+    x0 = np.linalg.solve(Mr[:, :, :r], c[..., None])[..., 0] + 1e-6  # a perturbed start
+    refined = fp._refined(Mr, c, cols, x0)
+    assert np.allclose(np.einsum("gij,gj->gi", Mr[:, :, :r], refined), c, atol=1e-12)
+    Ms = Mr.copy()
+    Ms[2, :, 1] = 0.0  # point 2's basis is singular
+    out = fp._refined(Ms, c, cols, x0)
+    _, dx = fp._det_solve(Ms[:, :, :r], c - np.einsum("gij,gj->gi", Ms[:, :, :r], x0))
+    expected = x0 + np.where(np.isfinite(dx), dx, 0.0)
+    assert np.array_equal(out, expected)
+    assert np.array_equal(out[2], x0[2])
