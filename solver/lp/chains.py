@@ -147,3 +147,34 @@ def _difference_rows(
         shape=(t.size, v),
     )  # fmt: skip
     return M, rhs
+
+
+def solver_bounds(red: ReducedChains) -> tuple[np.ndarray, np.ndarray]:
+    """(lb, ub) of the reduced chains with the bounds that a kept row and another variable's
+    bound already imply left out (-inf / +inf): the same feasible set with fewer rows for an
+    interior-point solver (about a third of a face-pass window's bound rows).
+
+    A row x_p - x_m <= c gives x_p <= ub_m + c and x_m >= lb_p - c (an equality row also the
+    reverse). A bound is left out only when implied by the same kind of bound of a variable
+    of higher index, so every chain of implications ends at a bound that is kept. Where the
+    floating-point sum rounds, the solution may pass the left-out bound by an ulp; callers
+    clip to the window's bounds.
+    """
+    lb, ub = red.lb.copy(), red.ub.copy()
+    drop_lo = np.zeros(lb.size, dtype=bool)
+    drop_up = np.zeros(ub.size, dtype=bool)
+    for M, c, both in ((red.G, red.h, False), (red.H, red.g, True)):
+        if not M.shape[0]:
+            continue
+        p = M.indices[M.data > 0]  # one +1 and one -1 per row, rows in order
+        m = M.indices[M.data < 0]
+        pairs = [(p, m, c)] + ([(m, p, -c)] if both else [])
+        for hi_var, lo_var, rhs in pairs:  # x_hi_var <= x_lo_var + rhs
+            with np.errstate(invalid="ignore"):
+                up = (lo_var > hi_var) & (red.ub[lo_var] + rhs <= red.ub[hi_var])
+                lo = (hi_var > lo_var) & (red.lb[hi_var] - rhs >= red.lb[lo_var])
+            drop_up[hi_var[up]] = True
+            drop_lo[lo_var[lo]] = True
+    ub[drop_up] = np.inf
+    lb[drop_lo] = -np.inf
+    return lb, ub

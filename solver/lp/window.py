@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from solver.lp.backends import Stage, solve_stage
-from solver.lp.chains import reduce_chains
+from solver.lp.chains import reduce_chains, solver_bounds
 from solver.lp.direction import DIR_TOL, StepRules, step_bounds
 from solver.lp.fastpath import ReducedRHS, ReducedRows
 from solver.lp.separable import solve_l1_split
@@ -371,6 +371,7 @@ def _phase1_reduced(
     keep = red.kept.reshape(-1)
     v = int(keep.sum())
     lb_r, ub_r = red.lb, red.ub
+    open_lb, open_ub = solver_bounds(red)
     cross = lb_r > ub_r
     if np.any(cross):
         # summed steps round: a crossing within the rules' tolerance is a pinned variable
@@ -378,7 +379,8 @@ def _phase1_reduced(
             return None, None
         mid = 0.5 * (lb_r + ub_r)
         lb_r, ub_r = np.where(cross, mid, lb_r), np.where(cross, mid, ub_r)
-    stage = Stage(v, 1, None, R[:, keep], rr, red.H, red.g, red.G, red.h, lb_r, ub_r)
+        open_lb, open_ub = lb_r, ub_r  # pinned variables keep all their bounds
+    stage = Stage(v, 1, None, R[:, keep], rr, red.H, red.g, red.G, red.h, open_lb, open_ub)
     x = solve_stage(stage, backend)
     if x is None:
         return None, None

@@ -197,3 +197,62 @@ def test_long_chains_keep_the_rounding_of_their_segments() -> None:
     # extended precision where numpy has it (x86: 80-bit); float64 alone leaves ~1e-13 here
     extended = np.finfo(np.longdouble).eps < 1e-18
     assert abs(L - exact) <= (1e-14 if extended else 1e-9) * abs(exact)
+
+
+def _ranges(red, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """(v, 2) min and max of each variable over the reduced rows and the bounds lb, ub
+    (HiGHS), or an empty array when infeasible."""
+    v = lb.size
+    A_ub = red.G.toarray() if red.G.shape[0] else None
+    A_eq = red.H.toarray() if red.H.shape[0] else None
+    out = np.zeros((v, 2))
+    for j in range(v):
+        for s, col in ((1.0, 0), (-1.0, 1)):
+            c = np.zeros(v)
+            c[j] = s
+            res = linprog(c, A_ub=A_ub, b_ub=red.h if A_ub is not None else None, A_eq=A_eq,
+                          b_eq=red.g if A_eq is not None else None,
+                          bounds=np.column_stack([lb, ub]), method="highs")  # fmt: skip
+            if res.status == 2:
+                return np.zeros(0)
+            out[j, col] = s * res.fun if res.status == 0 else s * -np.inf
+    return out
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_solver_bounds_leave_the_feasible_set_unchanged(seed: int) -> None:
+    """Each variable's range over the reduced chains is the same with the implied bounds left
+    out as with all of them, and some bounds are left out."""
+    from solver.lp.chains import solver_bounds
+
+    rng = np.random.default_rng(300 + seed)
+    dropped = 0
+    for _ in range(6):
+        lo, hi, lb, ub, costed = _random_chain(rng, int(rng.integers(4, 9)), 2)
+        red = reduce_chains(lo, hi, lb, ub, costed)
+        if np.any(red.lb > red.ub):
+            continue
+        olb, oub = solver_bounds(red)
+        dropped += int(np.sum(olb != red.lb) + np.sum(oub != red.ub))
+        full = _ranges(red, red.lb, red.ub)
+        opened = _ranges(red, olb, oub)
+        assert full.shape == opened.shape
+        assert np.allclose(full, opened, atol=1e-9, rtol=0)
+    assert dropped > 0
+
+
+def test_solver_bounds_keep_one_end_of_every_implication_cycle() -> None:
+    """Held steps imply each bound both ways (x1 = x0 = x2 with equal boxes): the bound of the
+    highest-indexed variable is kept, so the chain stays bounded."""
+    from solver.lp.chains import solver_bounds
+
+    K = 3
+    lo = np.zeros((K - 1, 1))
+    hi = np.zeros((K - 1, 1))
+    lb = np.full((K, 1), -1.0)
+    ub = np.full((K, 1), 1.0)
+    red = reduce_chains(lo, hi, lb, ub, np.ones((K, 1), dtype=bool))
+    olb, oub = solver_bounds(red)
+    assert np.isfinite(olb).sum() >= 1 and np.isfinite(oub).sum() >= 1
+    assert np.isfinite(olb[-1]) and np.isfinite(oub[-1])
+    assert np.allclose(_ranges(red, olb, oub), _ranges(red, red.lb, red.ub))
