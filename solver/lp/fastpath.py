@@ -191,6 +191,8 @@ def _best_basic(Mr: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     # Per-basis arrays in (nb, ..., G) layout: reductions and masks run over contiguous rows.
     if r == 3:
         det, x = _rank3_bases(Mr, c, combos)
+    elif r == 4:
+        det, x = _rank4_bases(Mr, c, combos)
     else:
         d_, x_ = _det_solve(np.moveaxis(Mr[:, :, combos], 1, 2), c[:, None, :])
         det, x = np.ascontiguousarray(d_.T), np.ascontiguousarray(np.transpose(x_, (1, 2, 0)))
@@ -252,7 +254,11 @@ def best_basic_from(
         if cand.size:
             cc = cols[cand]
             sel = np.take_along_axis(Mr[cand], cc[:, None, :], axis=2)
-            _, xb = _det_solve(sel, c[cand])
+            if r == 4:  # as the enumeration computes it (`_cramer4`), bit for bit
+                aug = np.concatenate([sel, c[cand][:, :, None]], axis=2)
+                xb = np.ascontiguousarray(_cramer4(aug, np.arange(4)[None, :])[1][0].T)
+            else:
+                _, xb = _det_solve(sel, c[cand])
             with np.errstate(invalid="ignore"):
                 xb = _refined(Mr[cand], c[cand], cc, np.where(np.isfinite(xb), xb, 0.0))
                 ok = np.all(np.sign(xb) == signs[cand], axis=1) & np.all(np.isfinite(xb), axis=1)
@@ -301,6 +307,66 @@ def _rank3_bases(
         num[q, 0] = bdot[j, k]
         np.negative(bdot[i, k], out=num[q, 1])
         num[q, 2] = bdot[i, j]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        num /= det[:, None, :]
+    num[np.broadcast_to((det == 0)[:, None, :], num.shape)] = np.inf
+    return det, num
+
+
+def _rank4_bases(
+    Mr: np.ndarray, c: np.ndarray, combos: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """det and Cramer solutions of every 4-column basis, from shared 2 x 2 minors.
+
+    Every quantity is a 4 x 4 minor of the augmented [Mr | c] (G, 4, n + 1): det of a basis
+    (its columns), and x_k of it (the basis with column k replaced by c). A 4 x 4 minor is the
+    Laplace expansion over rows (0, 1) | (2, 3) of the 2 x 2 minors of those row pairs,
+    computed once for all column pairs (about 10x fewer flops than LAPACK per basis at n = 5;
+    like r <= 3, the chosen basis is refined once by the caller). Mr: (G, 4, n), c: (G, 4).
+    Returns det (nb, G), x (nb, 4, G).
+    """
+    return _cramer4(np.concatenate([Mr, c[:, :, None]], axis=2), combos)
+
+
+def _cramer4(aug: np.ndarray, combos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`_rank4_bases` on the augmented stacks aug = [Mr | c] (G, 4, n + 1), bases combos
+    (nb, 4) of sorted columns < n. The same arithmetic for a basis whatever the other columns
+    are, so a basis solved alone (`best_basic_from`) gives the enumeration's values bit for
+    bit."""
+    G, _, n1 = aug.shape
+    n = n1 - 1
+    At = np.ascontiguousarray(np.moveaxis(aug, 0, -1))  # (4, n + 1, G)
+    top: dict[tuple[int, int], np.ndarray] = {}
+    bot: dict[tuple[int, int], np.ndarray] = {}
+    for a, b in itertools.combinations(range(n + 1), 2):
+        top[a, b] = At[0, a] * At[1, b] - At[0, b] * At[1, a]
+        bot[a, b] = At[2, a] * At[3, b] - At[2, b] * At[3, a]
+
+    def pair(d: dict[tuple[int, int], np.ndarray], a: int, b: int) -> tuple[np.ndarray, float]:
+        return (d[a, b], 1.0) if a < b else (d[b, a], -1.0)
+
+    def minor(cols: tuple[int, int, int, int]) -> np.ndarray:
+        # Laplace over rows (0, 1): sum over column pairs S of sign(S) top(S) bot(S^c),
+        # signs + - + + - + for S = 12, 13, 14, 23, 24, 34 (valid in any column order)
+        c1, c2, c3, c4 = cols
+        out = np.zeros(G)
+        for (i, j, k, m), sg in (((c1, c2, c3, c4), 1.0), ((c1, c3, c2, c4), -1.0),
+                                 ((c1, c4, c2, c3), 1.0), ((c2, c3, c1, c4), 1.0),
+                                 ((c2, c4, c1, c3), -1.0), ((c3, c4, c1, c2), 1.0)):  # fmt: skip
+            t, st = pair(top, i, j)
+            u, su = pair(bot, k, m)
+            out += (sg * st * su) * (t * u)
+        return out
+
+    nb = combos.shape[0]
+    det = np.empty((nb, G))
+    num = np.empty((nb, 4, G))
+    for q, basis in enumerate(combos.tolist()):
+        det[q] = minor(tuple(basis))
+        for k in range(4):
+            cols = list(basis)
+            cols[k] = n
+            num[q, k] = minor(tuple(cols))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         num /= det[:, None, :]
     num[np.broadcast_to((det == 0)[:, None, :], num.shape)] = np.inf

@@ -393,3 +393,26 @@ def test_refinement_of_rank_4_stacks_with_a_singular_basis() -> None:
     expected = x0 + np.where(np.isfinite(dx), dx, 0.0)
     assert np.array_equal(out, expected)
     assert np.array_equal(out[2], x0[2])
+
+
+def test_rank4_bases_are_lapack_determinants_and_solutions() -> None:
+    """The Laplace/Cramer closed forms of every 4-column basis against LAPACK's det and
+    solve on the same bases; a zero determinant gives inf, as `_det_solve` does."""
+    from solver.lp import fastpath as fp
+
+    rng = np.random.default_rng(9)
+    G, n = 500, 5
+    Mr = rng.normal(size=(G, 4, n))
+    Mr[:50, :, 2] = Mr[:50, :, 0]  # bases holding columns 0 and 2 are singular there
+    c = rng.normal(size=(G, 4))
+    combos = np.array(list(itertools.combinations(range(n), 4)))
+    det, x = fp._rank4_bases(Mr, c, combos)
+    for q, basis in enumerate(combos):
+        B = Mr[:, :, basis]
+        ref_det = np.linalg.det(B)
+        np.testing.assert_allclose(det[q], ref_det, rtol=1e-10, atol=1e-12)
+        ok = np.abs(ref_det) > 1e-8
+        ref_x = np.linalg.solve(B[ok], c[ok][..., None])[..., 0]
+        np.testing.assert_allclose(x[q][:, ok].T, ref_x, rtol=1e-8, atol=1e-10)
+        if {0, 2} <= set(basis.tolist()):
+            assert np.all(det[q, :50] == 0.0) or np.all(np.abs(det[q, :50]) < 1e-12)
