@@ -147,13 +147,16 @@ def run_positions(words: RunInfo, start: np.ndarray, scale: np.ndarray, offset: 
 @dataclass(slots=True)
 class _Words:
     """The axis words of some lines of a run in text order: letter offset, number start and
-    end offsets, row (line of the run) and machine column."""
+    end offsets, row (line of the run) and machine column; and per row (from the first row)
+    whether any word letter of the line (N, G, F or an axis) is lower case, which words
+    inserted on it follow (as the line writer's `_style`)."""
 
     lp: np.ndarray
     ns: np.ndarray
     ne: np.ndarray
     row: np.ndarray
     col: np.ndarray
+    lower: np.ndarray
 
 
 def _axis_words(scan: TextScan, t0: int, t1: int, r0: int, col_of: np.ndarray) -> _Words:
@@ -175,7 +178,10 @@ def _axis_words(scan: TextScan, t0: int, t1: int, r0: int, col_of: np.ndarray) -
     while back.any():  # blanks (and a CR) between the number and what follows
         ne = ne - back
         back = _NONNUM_END[buf[ne - 1]] & back
-    return _Words(lp, ns, ne, row[sel], col_of[codes[sel]])
+    letter = ~is_lf
+    lower = np.bincount(row[letter] - r0, weights=buf[scan.tok_pos[t0:t1][letter]] >= ord("a"),
+                        minlength=int(is_lf.sum()))  # fmt: skip
+    return _Words(lp, ns, ne, row[sel], col_of[codes[sel]], lower > 0)
 
 
 def _too_many_decimals(buf: np.ndarray, wd: _Words, res: np.ndarray) -> bool:
@@ -335,7 +341,7 @@ def _chunk_text(scan: TextScan, i0: int, r0: int, a: int, z: int, wd: _Words,
         u[slot_ins] = units[ins_row, ins_col]
         r[slot_ins] = res[ins_col]
         lp = wd.lp[anchor_w]
-        lower = (buf[lp] >= ord("a")).astype(np.uint8) << 5
+        lower = wd.lower[ins_row].astype(np.uint8) << 5
         pre_letter[slot_ins] = letters[ins_col] | lower
         line_start = scan.starts[i0 + r0 + ins_row]
         pre_blank[slot_ins] = (lp == line_start) | _BLANK_BYTE[buf[np.maximum(lp - 1, 0)]]

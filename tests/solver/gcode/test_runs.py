@@ -82,3 +82,23 @@ def test_generated_runs_fast_equals_line_path(lines: list, dist: str, units: str
     if not zero and seed % 3 == 0:
         corr[:, 3] = 0.0  # some axes uncorrected: no inserted words for them
     _same(fast, slow, corr)
+
+
+@pytest.mark.parametrize(
+    "line",
+    ["x1.0 Y2.0", "X1.0 y2.0", "g1 X1.0 Y2.0", "n10 X1 Y2", "G1 X1 Y2 f300", "x1 y2", "X1 Y2"],
+)
+def test_inserted_words_on_mixed_case_lines_take_the_same_case_on_both_paths(
+    line: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A word inserted on a line is lower case when any word letter of the line is (the line
+    path's rule), on the vectorized path too; `x1.0 Y2.0` gets `z`, `X1 Y2` gets `Z`."""
+    text = "\n".join(["G21 G90 G1 F500", *[line] * 40, "M2"]) + "\n"
+    fast, slow = _both(text, AX5, monkeypatch)
+    corr = np.zeros(fast.positions.shape)
+    corr[:, 2] = 0.01 * np.arange(1, len(corr) + 1)  # Z has no word: inserted on every line
+    _same(fast, slow, corr)
+    out = fast.write(corr, None).text.splitlines()[5]
+    lower = any(ch.islower() for ch in line if ch.isalpha())
+    mine, other = ("z0.0", "Z0.0") if lower else ("Z0.0", "z0.0")
+    assert mine in out and other not in out, out
