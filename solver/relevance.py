@@ -154,10 +154,9 @@ def to_feature_frame(R: Array, twist: Array) -> Array:
     # each half is written into the result (no two half-size arrays and a concatenated copy)
     out = np.empty(np.broadcast_shapes(R.shape[:1], twist.shape[:1]) + twist.shape[1:],
                    dtype=np.result_type(R, twist))
-    if twist.ndim == 2:
-        np.einsum("nij,nj->ni", R, twist[:, :3], out=out[:, :3])
-        np.einsum("nij,nj->ni", R, twist[:, 3:], out=out[:, 3:])
-    else:  # batched matmul: 3x faster than einsum on (3 x 3)(3 x n) stacks
-        np.matmul(R, twist[:, :3], out=out[:, :3])
-        np.matmul(R, twist[:, 3:], out=out[:, 3:])
+    # einsum, not matmul: matmul into these strided halves allocates a full-size temporary
+    # (+120 MB at 10^6 points for a Jacobian)
+    spec = "nij,nj->ni" if twist.ndim == 2 else "nij,njk->nik"
+    np.einsum(spec, R, twist[:, :3], out=out[:, :3])
+    np.einsum(spec, R, twist[:, 3:], out=out[:, 3:])
     return out

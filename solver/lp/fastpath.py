@@ -499,8 +499,18 @@ class ReducedRHS:
         self.shape = b.shape
 
     def __getitem__(self, idx: np.ndarray) -> np.ndarray:
-        fac = self._fac
         idx = np.asarray(idx, dtype=np.intp)
+        if idx.size <= CHUNK:
+            return self._rows(idx)
+        # in chunks: all points at once (a chord step) would gather the maps of every
+        # uncertified point into one temporary (~100 MB at 10^6 points)
+        out = np.empty((idx.size, self.shape[1]))
+        for s in range(0, idx.size, CHUNK):
+            out[s : s + CHUNK] = self._rows(idx[s : s + CHUNK])
+        return out
+
+    def _rows(self, idx: np.ndarray) -> np.ndarray:
+        fac = self._fac
         m = self.shape[1]
         Sb = fac.S[None, :] * self._b[idx]
         out = np.zeros((idx.size, m))
@@ -516,9 +526,9 @@ class ReducedRHS:
             out[hit] = 0.0
             out[hit, :r] = np.einsum("kij,kj->ki", fac.rhs_map[pos[hit]], Sb[hit])
         if self._set:
-            for j, k in enumerate(idx.tolist()):
-                if k in self._set:
-                    out[j] = self._set[k]
+            keys = np.fromiter(self._set, dtype=np.intp, count=len(self._set))
+            for j in np.flatnonzero(np.isin(idx, keys)).tolist():
+                out[j] = self._set[int(idx[j])]
         return out
 
     def __setitem__(self, idx: np.ndarray, values: np.ndarray) -> None:

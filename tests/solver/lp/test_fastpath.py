@@ -416,3 +416,34 @@ def test_rank4_bases_are_lapack_determinants_and_solutions() -> None:
         np.testing.assert_allclose(x[q][:, ok].T, ref_x, rtol=1e-8, atol=1e-10)
         if {0, 2} <= set(basis.tolist()):
             assert np.all(det[q, :50] == 0.0) or np.all(np.abs(det[q, :50]) < 1e-12)
+
+
+def test_reduced_rhs_of_many_points_is_computed_in_chunks_with_the_same_values() -> None:
+    """Asked for more than CHUNK points at once, ReducedRHS works chunk by chunk (memory): the
+    values are those of small requests and of the definition (S b)[rows] / T S b, and values
+    set for some points take their place in both."""
+    from solver.lp import fastpath as fp
+
+    rng = np.random.default_rng(5)
+    N = fp.CHUNK + 3000
+    A, b, S, w = _mixed_points(rng, N)
+    fac = fp.factorize(A, S, w, sigma_floor=0.05)
+    rhs = fp.ReducedRHS(fac, b)
+    set_at = np.array([3, fp.CHUNK + 7, N - 1])
+    rhs[set_at] = np.full((3, b.shape[1]), 7.5)
+    whole = rhs[np.arange(N)]
+    small = np.concatenate([rhs[np.arange(s, min(s + 999, N))] for s in range(0, N, 999)])
+    np.testing.assert_array_equal(whole, small)
+    Sb = S[None, :] * b
+    expected = np.zeros_like(b)
+    special = np.zeros(N, dtype=bool)
+    special[fac.special] = True
+    for k in range(N):
+        rows = np.flatnonzero(A[k].any(axis=1))
+        expected[k, : rows.size] = Sb[k, rows]
+    for j, k in enumerate(fac.special.tolist()):
+        r = fac.rhs_map.shape[1]
+        expected[k] = 0.0
+        expected[k, :r] = fac.rhs_map[j] @ Sb[k]
+    expected[set_at] = 7.5
+    np.testing.assert_allclose(whole, expected, rtol=1e-13, atol=1e-15)
