@@ -336,7 +336,10 @@ def compensate_points(
         for _ in range(PRE_ITERATIONS):
             b = _rhs(A, delta, residual_f, relevant)
             b[quiet] = 0.0
-            free = lp.fastpath.solve_factored(factor, b if every else b[:, rows]).delta
+            # only delta is read: the reduced right-hand sides are not computed (lazy)
+            free = lp.fastpath.solve_factored(
+                factor, b if every else b[:, rows], lazy_rhs=True
+            ).delta
             delta = np.clip(free, lower, upper)
             del free
             residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
