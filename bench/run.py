@@ -21,8 +21,10 @@ optimized run and the sample alternate over the repeats and each gets its median
 
 Medians over the repeats (wall time; the CPU time of the in-process runs is shown too, since other
 jobs on a shared 2-core machine inflate wall times); a run longer than --timeout is stopped and
-reported as such (larger sizes of that path are then skipped). The targets of issue 5 are
-checked at the end.
+reported as such (larger sizes of that path are then skipped). The repeats of the in-process,
+points and CLI paths are interleaved over the sizes (1e4, 1e5, 1e6, 1e4, ...): this machine's
+own speed drifts by up to 1.7x over the minutes one size's runs take, and the scaling target
+compares sizes. The targets of issue 5 are checked at the end.
 
     python -m bench.run                              # 1e4, 1e5, 1e6 lines, every path
     python -m bench.run --sizes 10000 --paths inprocess --repeats 5
@@ -531,42 +533,69 @@ def _bench(args: argparse.Namespace, sizes: list[int], work: Path) -> int:
     programs = {n: write_program(n, work / f"bench-{n}-{drilling}.nc", drilling) for n in sizes}
 
     too_slow: list[int] = []  # sizes at which a run timed out or failed: larger ones are skipped
+
+    def one_run(path: str, n: int, rep: int, server: Server | None) -> Run:
+        out = work / f"out-{path}-{n}.nc"
+        if path in ("inprocess", "points"):
+            cmd = [*_python(), "--worker", "inprocess", "--program", str(programs[n]),
+                   "--output", str(out)]  # fmt: skip
+            if path == "points":
+                cmd.append("--include-points")
+            run = _run_json(cmd, args.timeout)
+        elif path == "cli":
+            run = _run_cli(programs[n], out, args.timeout)
+        else:
+            assert server is not None
+            run = _run_http(server, programs[n], out, machine, args.timeout)
+        label = f"{run.seconds:.2f} s" if run.seconds is not None else run.error
+        _say(f"  {path:9s} {n:>9,d} lines  run {rep + 1}: {label}")
+        return run
+
     for path in args.paths:
-        stopped = False
-        for n in sizes:
-            if stopped or (too_slow and n >= min(too_slow)):
-                _say(f"  {path:9s} {n:>9,d} lines  skipped (a smaller or equal size timed out "
-                     f"or failed)")  # fmt: skip
-                break
-            runs: list[Run] = []
-            server = Server() if path == "http" else None
-            try:
-                for rep in range(args.repeats):
-                    out = work / f"out-{path}-{n}.nc"
-                    if path in ("inprocess", "points"):
-                        cmd = [*_python(), "--worker", "inprocess", "--program",
-                               str(programs[n]), "--output", str(out)]  # fmt: skip
-                        if path == "points":
-                            cmd.append("--include-points")
-                        run = _run_json(cmd, args.timeout)
-                    elif path == "cli":
-                        run = _run_cli(programs[n], out, args.timeout)
-                    else:
-                        assert server is not None
-                        run = _run_http(server, programs[n], out, machine, args.timeout)
-                    runs.append(run)
-                    label = (f"{run.seconds:.2f} s" if run.seconds is not None else run.error)
-                    _say(f"  {path:9s} {n:>9,d} lines  run {rep + 1}: {label}")
-                    if run.seconds is None:
-                        stopped = True
-                        too_slow.append(n)
-                        break
-                    if run.seconds > args.max_repeat_seconds:
-                        break
-            finally:
-                if server is not None:
+        runs_of: dict[int, list[Run]] = {n: [] for n in sizes}
+        if path == "http":
+            # one fresh server per size (its peak memory is that size's), repeats in a row
+            for n in sizes:
+                if too_slow and n >= min(too_slow):
+                    _say(f"  {path:9s} {n:>9,d} lines  skipped (a smaller or equal size timed "
+                         f"out or failed)")  # fmt: skip
+                    break
+                server = Server()
+                try:
+                    for rep in range(args.repeats):
+                        run = one_run(path, n, rep, server)
+                        runs_of[n].append(run)
+                        if run.seconds is None:
+                            too_slow.append(n)
+                            break
+                        if run.seconds > args.max_repeat_seconds:
+                            break
+                finally:
                     server.stop()
-            results[path][n] = runs
+        else:
+            # Repeats interleaved over the sizes (10^4, 10^5, 10^6, 10^4, ...): the machine's
+            # own speed drifts by up to 1.7x over the minutes a size's runs take, and the
+            # scaling ratio compares sizes; interleaved, the drift falls on every size alike.
+            done: set[int] = set()  # sizes with no further repeat
+            for rep in range(args.repeats):
+                for n in sizes:
+                    if n in done:
+                        continue
+                    if too_slow and n >= min(too_slow):
+                        _say(f"  {path:9s} {n:>9,d} lines  no further runs (a smaller or equal "
+                             f"size timed out or failed)")  # fmt: skip
+                        done.add(n)
+                        continue
+                    run = one_run(path, n, rep, None)
+                    runs_of[n].append(run)
+                    if run.seconds is None:
+                        too_slow.append(n)
+                        done.add(n)
+                    elif run.seconds > args.max_repeat_seconds:
+                        done.add(n)
+        for n in sizes:
+            if runs_of[n]:
+                results[path][n] = runs_of[n]
 
     ratios: Run | None = None
     if not args.no_ratios:
