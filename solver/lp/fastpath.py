@@ -431,9 +431,6 @@ def factorize(
     # (face milling: 3 rows, so m <= n and the certified enumeration, not 6 and the SVD)
     pattern = (np.any(A != 0, axis=2) * (1 << np.arange(m))[None, :]).sum(axis=1)
     special: list[np.ndarray] = []
-    maps: list[np.ndarray] = []
-    yscs: list[np.ndarray] = []
-    sels: list[np.ndarray] = []
     tasks = [
         (rows, members[start : start + CHUNK])
         for code, members in _pattern_groups(pattern)
@@ -446,29 +443,36 @@ def factorize(
         As = A[sel] if rows.size == m else A[sel][:, rows]
         return _factor_chunk(As, S[rows], w, rank_tol, sigma_floor)
 
-    for (rows, sel), (rk, cert, T, ysc, chosen) in zip(
-        tasks, thread_map(one, tasks), strict=True
-    ):
+    results = thread_map(one, tasks)
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    for (rows, sel), (rk, cert, T, ysc, chosen) in zip(tasks, results, strict=True):
         rank[sel] = rk
         if not cert.all():
-            u = int((~cert).sum())
-            tmap = np.zeros((u, m, m))
-            tmap[:, : rows.size, rows] = T
-            ys = np.ones((u, m))
-            ys[:, : rows.size] = ysc
+            parts.append((sel[~cert], rows, T, ysc, chosen))
             special.append(sel[~cert])
-            maps.append(tmap)
-            yscs.append(ys)
-            sels.append(chosen)
+    del results
     if special:
         idx = np.concatenate(special)
         order = np.argsort(idx)
+        where = np.empty(idx.size, dtype=np.intp)  # final (sorted) position of each
+        where[order] = np.arange(idx.size)
         idx = idx[order]
-        # rows beyond the largest rank are zero in every map: not stored (memory)
+        # rows beyond the largest rank are zero in every map: not stored (memory); each
+        # chunk is written straight into place (no concatenated copy of all the maps)
         r_max = max(1, int(rank[idx].max()))
-        rhs_map = np.concatenate(maps)[order, :r_max]
-        ysc_all = np.concatenate(yscs)[order, :r_max]
-        selected = np.concatenate(sels)[order]
+        rhs_map = np.zeros((idx.size, r_max, m))
+        ysc_all = np.ones((idx.size, r_max))
+        selected = np.zeros(idx.size, dtype=bool)
+        off = 0
+        while parts:
+            pts, rows, T, ysc, chosen = parts.pop(0)
+            pos = where[off : off + pts.size]
+            off += pts.size
+            r = min(rows.size, r_max)
+            into = (pos[:, None, None], np.arange(r)[None, :, None], rows[None, None, :])
+            rhs_map[into] = T[:, :r]
+            ysc_all[pos, :r] = ysc[:, :r]
+            selected[pos] = chosen
     else:
         idx = np.zeros(0, dtype=np.intp)
         rhs_map = np.zeros((0, 1, m))
