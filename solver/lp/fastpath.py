@@ -551,7 +551,6 @@ def solve_factored(
     """
     A, S, w = fac.A, fac.S, fac.w
     N, m, n = A.shape
-    Sb = S[None, :] * b
     want = np.ones(N, dtype=bool) if points is None else np.asarray(points, dtype=bool)
     y = np.zeros((N, n))
     is_special = np.zeros(N, dtype=bool)
@@ -566,7 +565,7 @@ def solve_factored(
         jobs += [(members[s : s + CHUNK], rows, True) for s in range(0, members.size, CHUNK)]
     fs = np.zeros((0, m))
     if fac.special.size:
-        fs = np.einsum("kij,kj->ki", fac.rhs_map, Sb[fac.special])  # (Ns, r_max)
+        fs = np.einsum("kij,kj->ki", fac.rhs_map, S[None, :] * b[fac.special])  # (Ns, r_max)
         sp_want = want[fac.special]
         rk = fac.rank[fac.special]
         for r in np.unique(rk[sp_want]).tolist():
@@ -575,24 +574,24 @@ def solve_factored(
             grp = np.flatnonzero(sp_want & (rk == r))
             jobs += [(grp[s : s + CHUNK], r, False) for s in range(0, grp.size, CHUNK)]
 
-    def one(job: tuple[np.ndarray, np.ndarray | int, bool]) -> tuple[np.ndarray, ...]:
+    def one(job: tuple[np.ndarray, np.ndarray | int, bool]) -> None:
         sel, rows, certified = job
         if certified:  # E_k = (S A_k)[rows]: the y-system is M = S A / w on those rows
             assert isinstance(rows, np.ndarray)
             M = (S[rows][None, :, None] * A[sel][:, rows]) / w[None, None, :]
-            r, pts, c = rows.size, sel, Sb[sel][:, rows]
+            r, pts, c = rows.size, sel, S[rows][None, :] * b[sel][:, rows]
         else:  # uncertified: sel indexes fac.special; their stored rank-r systems
             r, pts = int(rows), fac.special[sel]
             M = fac.E.special_rows(sel)[:, :r] / (fac.ysc[sel, :r, None] * w[None, None, :])
             c = fs[sel, :r] / fac.ysc[sel, :r]
-        return best_basic_from(M, c, fac.basis[pts, :r].astype(np.intp), fac.signs[pts, :r])
-
-    for (sel, _, certified), (ys, cols, sg) in zip(jobs, thread_map(one, jobs), strict=True):
-        pts = sel if certified else fac.special[sel]
+        ys, cols, sg = best_basic_from(M, c, fac.basis[pts, :r].astype(np.intp),
+                                       fac.signs[pts, :r])  # fmt: skip
+        # jobs hold disjoint points: each writes its own rows (no list of all results)
         y[pts] = ys
-        r = cols.shape[1]
         fac.basis[pts, :r] = cols
         fac.signs[pts, :r] = sg
+
+    thread_map(one, jobs)
     rhs: np.ndarray | ReducedRHS = ReducedRHS(fac, b)
     if not lazy_rhs:
         rhs = rhs[np.arange(N)]
