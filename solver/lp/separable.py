@@ -26,7 +26,8 @@ from scipy.sparse.csgraph import connected_components
 from solver.lp.backends import Stage, solve_stage
 from solver.lp.sparse_rows import select
 
-# Below this many variables splitting costs about what it saves (a few sparse products).
+# Below this many variables the split is not tried (a few sparse products per stage); 30,
+# 100 and 400 gave the same end-to-end time at 10^5 lines within the machine's noise.
 SPLIT_MIN = 30
 
 
@@ -64,9 +65,8 @@ def _edges(M: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
     (enough for connectivity)."""
     cols = M.indices
     same_row = np.ones(cols.size, dtype=bool)
-    same_row[M.indptr[1:-1]] = False  # a row's first entry does not link to the previous row
-    if cols.size:
-        same_row[0] = False
+    # a row's first entry does not link to the previous row (empty rows have none)
+    same_row[M.indptr[:-1][np.diff(M.indptr) > 0]] = False
     i = np.flatnonzero(same_row)
     return cols[i - 1], cols[i]
 

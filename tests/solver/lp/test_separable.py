@@ -206,3 +206,23 @@ def test_a_row_the_box_can_violate_is_kept() -> None:
     x = solve_stage(split.stage, "highs")
     assert x is not None
     assert x.tolist() == pytest.approx([1.0, -0.99, -0.01], abs=1e-12)
+
+
+def test_rows_without_variables_anywhere_in_the_matrix() -> None:
+    """Empty rows (after the fixed variables of a window went to the right-hand side), also
+    the last ones, split like any other stage: rows holding at 0 are dropped, d = 0 where
+    nothing moves, and the live part is solved."""
+    G = sp.csr_matrix(np.array([[1.0, -1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    Aeq = sp.csr_matrix(np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]))
+    stage = Stage(3, 1, np.ones(3), None, None, Aeq, np.array([0.5, 0.0]), G,
+                  np.array([0.0, 0.0, 1.0]), np.full(3, -1.0), np.full(3, 1.0))  # fmt: skip
+    split = split_zero(stage)
+    assert split is not None and split.live.tolist() == [False, False, True]
+    assert split.stage is not None
+    x = solve_stage(split.stage, "highs")
+    assert x is not None and x.tolist() == [0.5]
+    # a violated empty row: left to the solver, which reports infeasibility
+    bad = Stage(3, 1, np.ones(3), None, None, Aeq, np.array([0.5, 0.0]), G,
+                np.array([0.0, -1.0, 1.0]), np.full(3, -1.0), np.full(3, 1.0))  # fmt: skip
+    assert split_zero(bad) is None
+    assert solve_l1_split(bad, "highs") is None
