@@ -33,6 +33,7 @@ enumerates only where the signs changed.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 from dataclasses import dataclass, field
 
@@ -222,10 +223,8 @@ def _refined(Mr: np.ndarray, c: np.ndarray, cols: np.ndarray, xb: np.ndarray) ->
     if sel.shape[-1] > 3 and sel.shape[0]:
         # LAPACK's solve alone (no det: the bases were chosen with det != 0); only a stack
         # with an exactly singular matrix (a point without basis) needs the guarded path
-        try:
+        with contextlib.suppress(np.linalg.LinAlgError):
             dx = np.linalg.solve(sel, corr[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            dx = None
     if dx is None:
         _, dx = _det_solve(sel, corr)
     out: np.ndarray = xb + np.where(np.isfinite(dx), dx, 0.0)
@@ -254,9 +253,8 @@ def best_basic_from(
         if cand.size:
             cc = cols[cand]
             sel = np.take_along_axis(Mr[cand], cc[:, None, :], axis=2)
-            if r == 4:  # as the enumeration computes it (`_cramer4`), bit for bit
-                aug = np.concatenate([sel, c[cand][:, :, None]], axis=2)
-                xb = np.ascontiguousarray(_cramer4(aug, np.arange(4)[None, :])[1][0].T)
+            if r == 4:  # as the enumeration computes it (`_rank4_bases`), bit for bit
+                xb = np.ascontiguousarray(_rank4_bases(sel, c[cand], np.arange(4)[None, :])[1][0].T)
             else:
                 _, xb = _det_solve(sel, c[cand])
             with np.errstate(invalid="ignore"):
@@ -322,17 +320,12 @@ def _rank4_bases(
     (its columns), and x_k of it (the basis with column k replaced by c). A 4 x 4 minor is the
     Laplace expansion over rows (0, 1) | (2, 3) of the 2 x 2 minors of those row pairs,
     computed once for all column pairs (about 10x fewer flops than LAPACK per basis at n = 5;
-    like r <= 3, the chosen basis is refined once by the caller). Mr: (G, 4, n), c: (G, 4).
-    Returns det (nb, G), x (nb, 4, G).
+    like r <= 3, the chosen basis is refined once by the caller). A basis's values do not
+    depend on the other columns, so a basis solved alone (`best_basic_from`, Mr = its columns)
+    gives the enumeration's values bit for bit. Mr: (G, 4, n), c: (G, 4), combos: (nb, 4)
+    sorted columns. Returns det (nb, G), x (nb, 4, G).
     """
-    return _cramer4(np.concatenate([Mr, c[:, :, None]], axis=2), combos)
-
-
-def _cramer4(aug: np.ndarray, combos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`_rank4_bases` on the augmented stacks aug = [Mr | c] (G, 4, n + 1), bases combos
-    (nb, 4) of sorted columns < n. The same arithmetic for a basis whatever the other columns
-    are, so a basis solved alone (`best_basic_from`) gives the enumeration's values bit for
-    bit."""
+    aug = np.concatenate([Mr, c[:, :, None]], axis=2)  # column n is c
     G, _, n1 = aug.shape
     n = n1 - 1
     At = np.ascontiguousarray(np.moveaxis(aug, 0, -1))  # (4, n + 1, G)
@@ -430,7 +423,6 @@ def factorize(
     # rows a point's process does not keep are zero: each point solves its nonzero rows only
     # (face milling: 3 rows, so m <= n and the certified enumeration, not 6 and the SVD)
     pattern = (np.any(A != 0, axis=2) * (1 << np.arange(m))[None, :]).sum(axis=1)
-    special: list[np.ndarray] = []
     tasks = [
         (rows, members[start : start + CHUNK])
         for code, members in _pattern_groups(pattern)
@@ -449,10 +441,9 @@ def factorize(
         rank[sel] = rk
         if not cert.all():
             parts.append((sel[~cert], rows, T, ysc, chosen))
-            special.append(sel[~cert])
     del results
-    if special:
-        idx = np.concatenate(special)
+    if parts:
+        idx = np.concatenate([p[0] for p in parts])
         order = np.argsort(idx)
         where = np.empty(idx.size, dtype=np.intp)  # final (sorted) position of each
         where[order] = np.arange(idx.size)
@@ -464,8 +455,9 @@ def factorize(
         ysc_all = np.ones((idx.size, r_max))
         selected = np.zeros(idx.size, dtype=bool)
         off = 0
+        parts.reverse()  # popped in order, each chunk freed once written
         while parts:
-            pts, rows, T, ysc, chosen = parts.pop(0)
+            pts, rows, T, ysc, chosen = parts.pop()
             pos = where[off : off + pts.size]
             off += pts.size
             r = min(rows.size, r_max)
