@@ -157,17 +157,26 @@ def _chunked_twist(k: Kinematics, q_desired: Array, q_command: Array) -> tuple[A
 def _rhs(A: Array, delta: Array, residual_f: Array, relevant: Array) -> Array:
     """(A delta - residual_f) on the relevant rows, (N, 6), formed in place (no temporaries
     of that size: 48 MB each at 10^6 points)."""
-    b: Array = np.einsum("nij,nj->ni", A, delta)
-    b -= residual_f
-    b *= relevant
+    b: Array = np.empty(residual_f.shape)
+
+    def one(s: int) -> None:
+        sl = slice(s, s + CHUNK)
+        np.einsum("nij,nj->ni", A[sl], delta[sl], out=b[sl])
+        b[sl] -= residual_f[sl]
+        b[sl] *= relevant[sl]
+
+    thread_map(one, range(0, len(b), CHUNK))
     return b
 
 
 def _chunked_jacobian(k: Kinematics, q: Array) -> Array:
-    if len(q) == 0:
-        return np.zeros((0, 6, len(k.axes)))
-    return np.concatenate(thread_map(lambda s: k.jacobian(q[s : s + CHUNK]),
-                                     range(0, len(q), CHUNK)))  # fmt: skip
+    J = np.empty((len(q), 6, len(k.axes)))
+
+    def one(s: int) -> None:  # each batch writes its own rows: no parts and joined copy
+        J[s : s + CHUNK] = k.jacobian(q[s : s + CHUNK])
+
+    thread_map(one, range(0, len(q), CHUNK))
+    return J
 
 
 @dataclass(frozen=True)
@@ -183,8 +192,14 @@ class FeatureFrames:
         """H x for twists (N, 6) or Jacobians (N, 6, n): both halves rotated (a new array, or
         x itself with in_place)."""
         out = x if in_place else np.array(x, dtype=float, copy=True)
-        if self.idx.size:
-            out[self.idx] = to_feature_frame(self.R, x[self.idx])
+
+        def one(s: int) -> None:
+            # each batch gathers and writes back its own rows (disjoint between batches);
+            # batches keep the (M, 6, n) gather cache-sized: 3x faster than one pass
+            at = self.idx[s : s + CHUNK]
+            out[at] = to_feature_frame(self.R[s : s + CHUNK], x[at])
+
+        thread_map(one, range(0, self.idx.size, CHUNK))
         return out
 
 
@@ -220,13 +235,20 @@ def _bounds(machine: Machine, q0: Array, settings: Settings) -> tuple[Array, Arr
     lower / upper bound."""
     lo_c, hi_c = machine.limits()
     factor = machine.to_internal()
-    lo_t, hi_t = lo_c * factor - q0, hi_c * factor - q0
-    lower = np.maximum(-settings.max_correction, lo_t)
-    upper = np.minimum(settings.max_correction, hi_t)
-    # a nominal point beyond the travel is the program's fault: never move it further out
-    lower = np.minimum(lower, 0.0)
-    upper = np.maximum(upper, 0.0)
-    return lower, upper, lo_t > -settings.max_correction, hi_t < settings.max_correction
+    mc = settings.max_correction
+    lower, upper = np.empty(q0.shape), np.empty(q0.shape)
+    travel_lo, travel_hi = np.empty(q0.shape, dtype=bool), np.empty(q0.shape, dtype=bool)
+
+    def one(s: int) -> None:
+        sl = slice(s, s + CHUNK)
+        lo_t, hi_t = lo_c * factor - q0[sl], hi_c * factor - q0[sl]
+        # a nominal point beyond the travel is the program's fault: never move it further out
+        lower[sl] = np.minimum(np.maximum(-mc, lo_t), 0.0)
+        upper[sl] = np.maximum(np.minimum(mc, hi_t), 0.0)
+        travel_lo[sl], travel_hi[sl] = lo_t > -mc, hi_t < mc
+
+    thread_map(one, range(0, len(q0), CHUNK))
+    return lower, upper, travel_lo, travel_hi
 
 
 def compensate_points(
@@ -409,7 +431,7 @@ def compensate_points(
             progress(iterations / (iterations + 1))
         residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
         residual_f = R.apply(residual)
-        cancelled = np.all((np.abs(residual_f) <= tol) | ~relevant, axis=1)
+        cancelled = _cancelled(residual_f, tol, relevant)
         if strategy == "optimized":
             # done when every point is cancelled on the nonlinear model or known uncompensable.
             # A singular point still has its reachable components to cancel on the nonlinear
@@ -418,8 +440,7 @@ def compensate_points(
             # what they are. A constrained point's relaxed optimum need not be unique (a face
             # of the LP), so a step criterion would chase an interior-point solver's choice of
             # vertex.
-            near = np.abs(residual_f[:, rows]) * relevant[:, rows] <= tol[rows]
-            reached = np.all(left | near, axis=1)
+            reached = _reached(residual_f[:, rows], relevant[:, rows], tol[rows], left)
             settled = (status == lp.problem.STATUS_CONSTRAINED) | (
                 (status == lp.problem.STATUS_SINGULAR) & reached
             )
@@ -432,7 +453,7 @@ def compensate_points(
     del A, A_lp, factor, b, problem  # the steps' arrays: not held for the outcome
     error, _ = _chunked_twist(k, q0, q0)
     error_f = R.apply(error)
-    cancelled = np.all((np.abs(residual_f) <= tol) | ~relevant, axis=1)
+    cancelled = _cancelled(residual_f, tol, relevant)
     cause = np.where(
         cancelled, CAUSE_NONE, np.where(status == lp.problem.STATUS_SINGULAR, CAUSE_SINGULAR,
                                         CAUSE_CONSTRAINED)
@@ -466,6 +487,32 @@ def compensate_points(
         strategy, commands, correction, error, residual, error_f, residual_f, relevant,
         ratio_lin, ratio_ang, cause, flags, iterations,
     )  # fmt: skip
+
+
+def _cancelled(residual_f: Array, tol: Array, relevant: Array) -> Array:
+    """(N,) every relevant component of residual_f (N, 6) within tol (6,)."""
+    out = np.empty(len(residual_f), dtype=bool)
+
+    def one(s: int) -> None:
+        sl = slice(s, s + CHUNK)
+        out[sl] = np.all((np.abs(residual_f[sl]) <= tol) | ~relevant[sl], axis=1)
+
+    thread_map(one, range(0, len(out), CHUNK))
+    return out
+
+
+def _reached(residual_f: Array, relevant: Array, tol: Array, left: Array) -> Array:
+    """(N,) every component either left by the LP (left (N, m)) or within tol (m,) on the
+    nonlinear model (residual_f, relevant (N, m))."""
+    out = np.empty(len(residual_f), dtype=bool)
+
+    def one(s: int) -> None:
+        sl = slice(s, s + CHUNK)
+        near = np.abs(residual_f[sl]) * relevant[sl] <= tol
+        out[sl] = np.all(left[sl] | near, axis=1)
+
+    thread_map(one, range(0, len(out), CHUNK))
+    return out
 
 
 def _kept(done: Array, general: Array) -> Array:

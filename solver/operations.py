@@ -92,8 +92,12 @@ def assign_processes(
 
     # per physical line: 0 = `all`, from directives first, then operations override
     per_line = np.zeros(n_lines + 2, dtype=np.int64)
-    for line, params in sorted(directives, key=lambda d: d[0]):
-        per_line[line:] = key_of(process_from_directive(params, line))
+    ordered = sorted(directives, key=lambda d: d[0])
+    # each directive holds from its line to the next one's (one pass, not one per directive:
+    # programs carry thousands of directives)
+    for j, (line, params) in enumerate(ordered):
+        end = ordered[j + 1][0] if j + 1 < len(ordered) else n_lines + 2
+        per_line[line:end] = key_of(process_from_directive(params, line))
     covered = np.zeros(n_lines + 2, dtype=bool)
     for i, op in enumerate(operations):
         proc = op.resolve()

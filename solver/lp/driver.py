@@ -184,7 +184,10 @@ def solve(
         if keep.shape != (N, n):
             raise OptionsError(f"keep must have shape {(N, n)}, got {keep.shape}")
         kept = np.all(np.isfinite(keep), axis=1)
-        if np.any((keep[kept] < p.lower[kept]) | (keep[kept] > p.upper[kept])):
+        # NaN rows compare False: no gathered copies of the kept rows
+        with np.errstate(invalid="ignore"):
+            outside = np.any((keep < p.lower) | (keep > p.upper), axis=1)
+        if np.any(outside & kept):
             raise OptionsError("keep values must lie within the bounds")
     # A kept point needs no per-point optimum (its reduced right-hand side is still computed),
     # except for the residual it would leave, which tells singular from constrained: certified
@@ -196,7 +199,7 @@ def solve(
     # the unconstrained minimal residual of the uncertified points (certified ones have a
     # closed form, `free_residual`), for telling singular from constrained at the end
     sp = factor.special
-    res_free_sp = np.einsum("kij,kj->ki", p.A[sp], delta[sp]) - p.b[sp]
+    res_free_sp = _residual_at(p.A, p.b, delta, sp)
     if keep is not None:
         delta[kept] = keep[kept]
     release_free_memory(N)  # the fast path's temporaries
@@ -237,8 +240,13 @@ def solve(
         touch[1:] |= act
         held = repaired & touch
 
-    residual = np.einsum("kij,kj->ki", p.A, delta)
-    residual -= p.b
+    residual = np.empty(p.b.shape)
+
+    def form(s: int) -> None:
+        np.einsum("kij,kj->ki", p.A[s : s + ROWS], delta[s : s + ROWS], out=residual[s : s + ROWS])
+        residual[s : s + ROWS] -= p.b[s : s + ROWS]
+
+    thread_map(form, range(0, N, ROWS))
     ok = np.all(np.abs(residual) <= p.row_tol, axis=1)
     singular = _singular(factor, p.b, residual, res_free_sp, np.maximum(p.row_tol, 1e-12))
     del res_free_sp
@@ -260,15 +268,31 @@ def solve(
 ROWS = 65536
 
 
+def _residual_at(A: np.ndarray, b: np.ndarray, delta: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """(len(at), m) A_k delta_k - b_k at the points at; in batches (no gathered copy of A)."""
+    out = np.empty((at.size, b.shape[1]))
+
+    def one(s: int) -> None:
+        k = at[s : s + ROWS]
+        np.einsum("kij,kj->ki", A[k], delta[k], out=out[s : s + ROWS])
+        out[s : s + ROWS] -= b[k]
+
+    thread_map(one, range(0, at.size, ROWS))
+    return out
+
+
 def _beyond_bounds(delta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """(N,) points with a correction outside its bounds by more than rounding
     (AT_BOUND_REL relative to max(1, |bound|)); delta, lower, upper (N, n)."""
     out = np.zeros(delta.shape[0], dtype=bool)
-    for s in range(0, delta.shape[0], ROWS):
+
+    def one(s: int) -> None:
         d, lo, up = delta[s : s + ROWS], lower[s : s + ROWS], upper[s : s + ROWS]
         slack_lo = AT_BOUND_REL * np.maximum(1.0, np.abs(lo))
         slack_up = AT_BOUND_REL * np.maximum(1.0, np.abs(up))
         out[s : s + ROWS] = np.any((d < lo - slack_lo) | (d > up + slack_up), axis=1)
+
+    thread_map(one, range(0, delta.shape[0], ROWS))
     return out
 
 
@@ -287,10 +311,13 @@ def _singular(
     certified = np.ones(N, dtype=bool)
     certified[factor.special] = False
     cand = np.flatnonzero(certified & (factor.rank < m))
-    for s in range(0, cand.size, ROWS):
+
+    def one(s: int) -> None:
         c = cand[s : s + ROWS]
         gap = np.abs(residual[c] - free_residual(factor, b, c))
         out[c] = np.all(gap <= tol, axis=1)
+
+    thread_map(one, range(0, cand.size, ROWS))
     sp = factor.special
     out[sp] = (factor.rank[sp] < m) & np.all(np.abs(residual[sp] - res_free_sp) <= tol, axis=1)
     return out
@@ -302,12 +329,15 @@ def _at_bound(
     """(N, n) corrections at a bound of nonzero width: within AT_BOUND_REL (basic solutions)
     or AT_BOUND_GENERAL (general-solver points, general (N,)) relative to max(1, |bound|)."""
     at = np.zeros(delta.shape, dtype=bool)
-    for s in range(0, delta.shape[0], ROWS):
+
+    def one(s: int) -> None:
         d, lo, up = delta[s : s + ROWS], lower[s : s + ROWS], upper[s : s + ROWS]
         rel = np.where(general[s : s + ROWS, None], AT_BOUND_GENERAL, AT_BOUND_REL)
         at_lo = np.abs(d - lo) <= rel * np.maximum(1.0, np.abs(lo))
         at_up = np.abs(d - up) <= rel * np.maximum(1.0, np.abs(up))
         at[s : s + ROWS] = (at_lo | at_up) & (up - lo > 0)
+
+    thread_map(one, range(0, delta.shape[0], ROWS))
     return at
 
 
