@@ -530,10 +530,13 @@ def _snap_holds(delta: Array, hold_steps: Array) -> Array:
     n_pts = delta.shape[0]
     if n_pts < 2:
         return delta
-    held_into = np.vstack([np.zeros((1, delta.shape[1]), dtype=bool), np.asarray(hold_steps)])
-    idx = np.broadcast_to(np.arange(n_pts)[:, None], delta.shape)
-    start = np.maximum.accumulate(np.where(held_into, 0, idx), axis=0)
-    out: Array = np.take_along_axis(delta, start, axis=0)
+    hold = np.asarray(hold_steps, dtype=bool)
+    out: Array = delta.copy()
+    idx = np.arange(n_pts)
+    for c in np.flatnonzero(hold.any(axis=0)).tolist():  # only axes with holds (rotaries)
+        held_into = np.concatenate([[False], hold[:, c]])
+        start = np.maximum.accumulate(np.where(held_into, 0, idx))
+        out[:, c] = delta[start, c]
     return out
 
 

@@ -422,7 +422,13 @@ def factorize(
     rank = np.zeros(N, dtype=np.intp)
     # rows a point's process does not keep are zero: each point solves its nonzero rows only
     # (face milling: 3 rows, so m <= n and the certified enumeration, not 6 and the SVD)
-    pattern = (np.any(A != 0, axis=2) * (1 << np.arange(m))[None, :]).sum(axis=1)
+    pattern = np.empty(N, dtype=np.int64)
+    bits = (1 << np.arange(m))[None, :]
+
+    def row_pattern(s: int) -> None:  # batches: no (N, m, n) temporary
+        pattern[s : s + CHUNK] = (np.any(A[s : s + CHUNK] != 0, axis=2) * bits).sum(axis=1)
+
+    thread_map(row_pattern, range(0, N, CHUNK))
     tasks = [
         (rows, members[start : start + CHUNK])
         for code, members in _pattern_groups(pattern)
@@ -587,7 +593,8 @@ def solve_factored(
     rhs: np.ndarray | ReducedRHS = ReducedRHS(fac, b)
     if not lazy_rhs:
         rhs = rhs[np.arange(N)]
-    return FastResult(delta=y / w[None, :], rank=fac.rank, E=fac.E, f=rhs)
+    y /= w[None, :]  # delta = y / w, in y's own buffer
+    return FastResult(delta=y, rank=fac.rank, E=fac.E, f=rhs)
 
 
 def free_residual(fac: Factorization, b: np.ndarray, idx: np.ndarray) -> np.ndarray:

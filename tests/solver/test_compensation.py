@@ -8,7 +8,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from solver.compensation import compensate_points, make_settings
+from solver.compensation import _snap_holds, compensate_points, make_settings
 from solver.kinematics import Kinematics
 from solver.machine import Machine, machine_from_dict
 from solver.relevance import make_process, to_feature_frame
@@ -275,3 +275,25 @@ def test_the_outcome_does_not_depend_on_the_thread_count(monkeypatch: pytest.Mon
     for name in one.flags:
         np.testing.assert_array_equal(one.flags[name], two.flags[name])
     assert one.flags["reversal_held"].any()
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n_pts=st.integers(1, 40),
+    p_hold=st.sampled_from([0.0, 0.3, 0.8]),
+)
+def test_snap_holds_sets_each_held_run_to_its_first_point(
+    seed: int, n_pts: int, p_hold: float
+) -> None:
+    """Against the definition, point by point: a held step copies its earlier point."""
+    rng = np.random.default_rng(seed)
+    delta = rng.standard_normal((n_pts, 5))
+    hold = rng.random((max(n_pts - 1, 0), 5)) < p_hold
+    hold[:, :2] = False  # axes without any hold stay as they are
+    want = delta.copy()
+    for k in range(1, n_pts):
+        want[k, hold[k - 1]] = want[k - 1, hold[k - 1]]
+    got = _snap_holds(delta, hold)
+    assert np.array_equal(got, want)
+    assert got is not delta or n_pts < 2
