@@ -212,14 +212,29 @@ def _frames(
     R = np.zeros((idx.size, 3, 3))
     if not idx.size:
         return FeatureFrames(idx, R)
-    poses = thread_map(lambda s: k.nominal_poses(q[idx[s : s + CHUNK]]),
-                       range(0, idx.size, CHUNK))  # fmt: skip
-    rotations = np.concatenate([p.rotation_matrices() for p in poses])
-    tips = np.concatenate([p.translations() for p in poses])
+    rotations = np.empty((idx.size, 3, 3))
+    tips = np.empty((idx.size, 3))
+    which = index[idx]
+
+    def poses(s: int) -> None:  # each batch writes its own rows
+        p = k.nominal_poses(q[idx[s : s + CHUNK]])
+        rotations[s : s + CHUNK], tips[s : s + CHUNK] = p.rotation_matrices(), p.translations()
+
+    thread_map(poses, range(0, idx.size, CHUNK))
     for i in special:
-        sel = np.flatnonzero(index[idx] == i)
-        if sel.size:
+        sel = np.flatnonzero(which == i)
+        if not sel.size:
+            continue
+        if processes[i].feed_frame:
+            # the feed direction is a difference along the process's points: one pass
             R[sel] = feature_frames(processes[i], rotations[sel], tips[sel])
+            continue
+
+        def frames(s: int, i: int = i, sel: Array = sel) -> None:  # point by point: batches
+            at = sel[s : s + CHUNK]
+            R[at] = feature_frames(processes[i], rotations[at], tips[at])
+
+        thread_map(frames, range(0, sel.size, CHUNK))
     return FeatureFrames(idx, R)
 
 
@@ -293,7 +308,7 @@ def compensate_points(
     lower, upper, travel_lo, travel_hi = _bounds(machine, q0, settings)
 
     # points already within tolerance keep exactly zero correction: no rounding noise is written
-    quiet = np.all((np.abs(error_f) <= tol) | ~relevant, axis=1)
+    quiet = _cancelled(error_f, tol, relevant)
     unknown = np.zeros(n_pts, dtype=bool) if known is None else ~np.all(known, axis=1)
     quiet |= unknown
     lower[unknown] = 0.0

@@ -241,13 +241,15 @@ def solve(
         held = repaired & touch
 
     residual = np.empty(p.b.shape)
+    ok = np.empty(N, dtype=bool)
 
     def form(s: int) -> None:
-        np.einsum("kij,kj->ki", p.A[s : s + ROWS], delta[s : s + ROWS], out=residual[s : s + ROWS])
-        residual[s : s + ROWS] -= p.b[s : s + ROWS]
+        sl = slice(s, s + ROWS)
+        np.einsum("kij,kj->ki", p.A[sl], delta[sl], out=residual[sl])
+        residual[sl] -= p.b[sl]
+        ok[sl] = np.all(np.abs(residual[sl]) <= p.row_tol, axis=1)
 
     thread_map(form, range(0, N, ROWS))
-    ok = np.all(np.abs(residual) <= p.row_tol, axis=1)
     singular = _singular(factor, p.b, residual, res_free_sp, np.maximum(p.row_tol, 1e-12))
     del res_free_sp
     status = np.where(
