@@ -19,6 +19,7 @@ from solver.errors import OptionsError
 T = TypeVar("T")
 R = TypeVar("R")
 
+_PREFIX = "vecomp-pool"
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 _POOL_LOCK = threading.Lock()
 
@@ -39,10 +40,12 @@ def thread_map(fn: Callable[[T], R], items: Iterable[T], threads: int | None = N
     """[fn(x) for x in items], in order, on up to `threads` threads (default_threads())."""
     todo = list(items)
     threads = default_threads() if threads is None else int(threads)
-    if threads <= 1 or len(todo) <= 1:
+    # a pool thread that maps again runs its items itself: waiting on the pool it belongs to
+    # could leave every pool thread waiting on work no thread is free to run
+    if threads <= 1 or len(todo) <= 1 or threading.current_thread().name.startswith(_PREFIX):
         return [fn(x) for x in todo]
     with _POOL_LOCK:
         pool = _POOLS.get(threads)
         if pool is None:
-            pool = _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="vecomp")
+            pool = _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix=_PREFIX)
     return list(pool.map(fn, todo))

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from solver.threads import thread_map
+
 IDLE_EPS = 1e-12
 # A step counts as reversed only beyond this (mm or rad): the general solver is an interior
 # point method whose constraint satisfaction is ~1e-10, and 1e-9 mm / rad is far below any
@@ -87,7 +89,8 @@ def _policy_rules(nominal: np.ndarray, policy: str, enabled: bool) -> StepRules:
         # a fraction of the speed once the arrays outgrow the caches (10^6 points: 1.1 s)
         idx = np.arange(K)
         inherit = np.empty((K, n), dtype=np.int8)
-        for i in range(n):
+
+        def axis_inherit(i: int) -> None:  # axes side by side on the pool
             mv = np.ascontiguousarray(moving[:, i])
             sg = np.ascontiguousarray(sign[:, i])
             prev = np.maximum.accumulate(np.where(mv, idx, -1))  # last moving step <= k
@@ -95,6 +98,8 @@ def _policy_rules(nominal: np.ndarray, policy: str, enabled: bool) -> StepRules:
             dir_prev = np.where(prev >= 0, sg[np.maximum(prev, 0)], 0)
             dir_next = np.where(nxt < K, sg[np.minimum(nxt, K - 1)], 0)
             inherit[:, i] = np.where(dir_prev != 0, dir_prev, dir_next)
+
+        thread_map(axis_inherit, range(n))
         sign = np.where(idle, inherit, sign).astype(np.int8)
         hold = idle & (inherit == 0)
     return StepRules(sign=sign, const=const, hold=hold)
@@ -108,11 +113,14 @@ def violations(rules: StepRules, delta: np.ndarray, tol: float = DIR_TOL) -> np.
     """(N-1, n) bool: the step of that axis breaks its rule by more than tol."""
     K = delta.shape[0] - 1
     out = np.zeros((max(K, 0), delta.shape[1]), dtype=bool)
-    for s in range(0, K, ROWS):
+
+    def one(s: int) -> None:
         e = min(s + ROWS, K)
         d = delta[s + 1 : e + 1] - delta[s:e]
         bad = rules.sign[s:e] * (rules.const[s:e] + d) < -tol
         out[s:e] = bad | (rules.hold[s:e] & (np.abs(d) > tol))
+
+    thread_map(one, range(0, K, ROWS))
     return out
 
 
@@ -120,11 +128,14 @@ def active(rules: StepRules, delta: np.ndarray, tol: float = DIR_TOL) -> np.ndar
     """(N-1, n) bool: the rule of that step is binding (inequality at zero, or a hold)."""
     K = delta.shape[0] - 1
     out = np.zeros((max(K, 0), delta.shape[1]), dtype=bool)
-    for s in range(0, K, ROWS):
+
+    def one(s: int) -> None:
         e = min(s + ROWS, K)
         d = delta[s + 1 : e + 1] - delta[s:e]
         ineq = (rules.sign[s:e] != 0) & (np.abs(rules.const[s:e] + d) <= tol)
         out[s:e] = ineq | rules.hold[s:e]
+
+    thread_map(one, range(0, K, ROWS))
     return out
 
 
