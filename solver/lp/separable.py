@@ -26,9 +26,11 @@ from scipy.sparse.csgraph import connected_components
 from solver.lp.backends import Stage, solve_stage
 from solver.lp.sparse_rows import select
 
-# Below this many variables the split is not tried (a few sparse products per stage); 30,
-# 100 and 400 gave the same end-to-end time at 10^5 lines within the machine's noise.
-SPLIT_MIN = 30
+# Below this many variables the split is not tried: on the 95 small-window stages of a
+# 10^5-line run (100-200 variables) it cost 2.3-2.5 ms against 1.9 ms for HiGHS on the whole
+# stage (same solutions); on the 1,000-3,500-variable stages of the face passes it saves
+# 2-3x (20.8 -> 6.6 ms).
+SPLIT_MIN = 500
 
 
 @dataclass(frozen=True)

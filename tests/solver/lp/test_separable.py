@@ -9,8 +9,15 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
+import solver.lp.separable as separable
 from solver.lp.backends import Stage, solve_stage
 from solver.lp.separable import solve_l1_split, split_zero
+
+
+@pytest.fixture(autouse=True)
+def _always_split(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every stage of these tests goes through the split, whatever its size."""
+    monkeypatch.setattr(separable, "SPLIT_MIN", 0)
 
 
 def _linprog_l1(stage: Stage) -> tuple[float, np.ndarray] | None:
