@@ -241,13 +241,11 @@ def _clarabel(qp: SparseQP) -> np.ndarray | None:
 def _clarabel_run(qp: SparseQP, refine: bool) -> np.ndarray | None:
     import clarabel
 
-    brows, bh = _bound_rows(qp)
-    Acon = sp.vstack([qp.Aeq, qp.G, brows], format="csc")
-    bcon = np.concatenate([qp.beq, qp.h, bh])
+    Acon, bcon, P = _clarabel_data(qp)
     cones = []
     if qp.Aeq.shape[0]:
         cones.append(clarabel.ZeroConeT(qp.Aeq.shape[0]))
-    nin = qp.G.shape[0] + brows.shape[0]
+    nin = Acon.shape[0] - qp.Aeq.shape[0]
     if nin:
         cones.append(clarabel.NonnegativeConeT(nin))
     settings = clarabel.DefaultSettings()
@@ -258,7 +256,6 @@ def _clarabel_run(qp: SparseQP, refine: bool) -> np.ndarray | None:
     settings.tol_ktratio = 1e-8
     settings.max_iter = 400
     settings.iterative_refinement_enable = refine
-    P = sp.triu(qp.P, format="csc")
     solver = clarabel.DefaultSolver(P, qp.c, Acon, bcon, cones, settings)
     sol = solver.solve()
     status = str(sol.status)
@@ -268,6 +265,33 @@ def _clarabel_run(qp: SparseQP, refine: bool) -> np.ndarray | None:
     if status == "PrimalInfeasible":
         return None
     raise _InaccurateError(f"Clarabel ended with status {status}")
+
+
+def _clarabel_data(qp: SparseQP) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix]:
+    """Clarabel's constraint matrix [Aeq; G; bound rows] (CSC), its right-hand side and the
+    upper triangle of P (CSC): written straight into the arrays, entry for entry what
+    sp.vstack and sp.triu give on canonical inputs (0.3 ms instead of 0.9 ms on a face-pass
+    window's phase 1); other inputs go through scipy."""
+    Aeq, G, P = qp.Aeq.tocsr(), qp.G.tocsr(), qp.P.tocsc()
+    up = np.flatnonzero(np.isfinite(qp.ub))
+    lo = np.flatnonzero(np.isfinite(qp.lb))
+    bcon = np.concatenate([qp.beq, qp.h, qp.ub[up], -qp.lb[lo]])
+    if not (Aeq.has_canonical_format and G.has_canonical_format and P.has_canonical_format):
+        brows, _ = _bound_rows(qp)
+        return sp.vstack([qp.Aeq, qp.G, brows], format="csc"), bcon, sp.triu(qp.P, format="csc")
+    nz, nb = qp.c.shape[0], up.size + lo.size
+    indptr = np.concatenate([Aeq.indptr[:-1], G.indptr[:-1] + Aeq.nnz,
+                             Aeq.nnz + G.nnz + np.arange(nb + 1)])  # fmt: skip
+    indices = np.concatenate([Aeq.indices, G.indices, up, lo])
+    data = np.concatenate([Aeq.data, G.data, np.ones(up.size), -np.ones(lo.size)])
+    Acon = sp.csr_matrix((data, indices, indptr), shape=(Aeq.shape[0] + G.shape[0] + nb, nz))
+    rows = P.indices
+    cols = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
+    keep = rows <= cols
+    ptr = np.zeros(P.shape[1] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(cols[keep], minlength=P.shape[1]), out=ptr[1:])
+    Pu = sp.csc_matrix((P.data[keep], rows[keep], ptr), shape=P.shape)
+    return Acon.tocsc(), bcon, Pu
 
 
 def _violation(qp: SparseQP, z: np.ndarray) -> float:

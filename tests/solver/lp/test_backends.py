@@ -274,3 +274,38 @@ def test_clarabel_verdicts_of_the_unrefined_run_are_confirmed(
         z = backends._clarabel(qp)  # type: ignore[arg-type]
         assert z is not None and z.tolist() == expected.tolist(), mode
         assert calls == ([False, True] if mode != "ok" else [False]), mode
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_clarabel_data_is_the_stacked_matrices_entry_for_entry(seed: int) -> None:
+    """Clarabel's inputs written straight into arrays are scipy's vstack / triu, array for
+    array (the solver then sees the same problem bit for bit), also with infinite bounds and
+    without equalities; non-canonical inputs go through scipy itself."""
+    rng = np.random.default_rng(seed)
+    v = int(rng.integers(5, 60))
+    R = sp.random(int(rng.integers(3, 40)), v, density=0.2, random_state=rng, format="csr")
+    G = sp.random(int(rng.integers(0, 30)), v, density=0.1, random_state=rng, format="csr")
+    q = int(rng.integers(0, 3)) * int(rng.integers(1, 6))
+    Aeq = sp.random(q, v, density=0.3, random_state=rng, format="csr")
+    lb = np.where(rng.random(v) < 0.4, -np.inf, -rng.random(v))
+    ub = np.where(rng.random(v) < 0.4, np.inf, rng.random(v))
+    stage = Stage(v, 1, None, R, rng.normal(size=R.shape[0]), Aeq, rng.normal(size=q), G,
+                  rng.normal(size=G.shape[0]), lb, ub)  # fmt: skip
+    qp = backends.to_sparse_qp(stage, normal=True)
+    # unsorted indices (not canonical): the scipy path, with the same result
+    unsorted = sp.csr_matrix((np.array([2.0, -1.0]), np.array([v - 1, 0]), np.array([0, 2])),
+                             shape=(1, v))  # fmt: skip
+    assert not unsorted.has_canonical_format
+    variants = [qp, SparseQP(qp.c, qp.P, qp.Aeq, qp.beq, unsorted, np.ones(1), qp.lb, qp.ub,
+                             qp.nd)]  # fmt: skip
+    for this in variants:
+        brows, bh = backends._bound_rows(this)
+        want_A = sp.vstack([this.Aeq, this.G, brows], format="csc")
+        want_P = sp.triu(this.P, format="csc")
+        A, b, P = backends._clarabel_data(this)
+        for got, want in ((A, want_A), (P, want_P)):
+            assert got.shape == want.shape
+            assert np.array_equal(got.indptr, want.indptr)
+            assert np.array_equal(got.indices, want.indices)
+            assert np.array_equal(got.data, want.data)
+        assert np.array_equal(b, np.concatenate([this.beq, this.h, bh]))
