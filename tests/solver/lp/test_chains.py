@@ -256,3 +256,30 @@ def test_solver_bounds_keep_one_end_of_every_implication_cycle() -> None:
     assert np.isfinite(olb).sum() >= 1 and np.isfinite(oub).sum() >= 1
     assert np.isfinite(olb[-1]) and np.isfinite(oub[-1])
     assert np.allclose(_ranges(red, olb, oub), _ranges(red, red.lb, red.ub))
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_solver_bounds_of_a_monotone_chain_keep_one_bound_each_way(direction: float) -> None:
+    """A monotone idle axis (x_{k+1} - x_k >= 0, or <= 0) with equal boxes: every upper and
+    every lower bound but one is implied along the chain, whichever its direction; the
+    feasible ranges stay those of the full bounds. A second, free axis keeps its bounds."""
+    from solver.lp.chains import solver_bounds
+
+    K = 7
+    lo = np.zeros((K - 1, 2))
+    hi = np.zeros((K - 1, 2))
+    if direction > 0:
+        hi[:, 0] = np.inf
+    else:
+        lo[:, 0] = -np.inf
+    lo[:, 1], hi[:, 1] = -np.inf, np.inf
+    lb = np.full((K, 2), -1.0)
+    ub = np.full((K, 2), 1.0)
+    red = reduce_chains(lo, hi, lb, ub, np.ones((K, 2), dtype=bool))
+    olb, oub = solver_bounds(red)
+    chain = np.arange(0, 2 * K, 2)  # axis 0's variables, k-major numbering
+    assert np.isfinite(olb[chain]).sum() == 1 and np.isfinite(oub[chain]).sum() == 1
+    first, last = (chain[0], chain[-1]) if direction > 0 else (chain[-1], chain[0])
+    assert np.isfinite(olb[first]) and np.isfinite(oub[last])
+    assert np.all(np.isfinite(olb[1::2])) and np.all(np.isfinite(oub[1::2]))
+    assert np.allclose(_ranges(red, olb, oub), _ranges(red, red.lb, red.ub))
