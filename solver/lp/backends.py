@@ -68,6 +68,10 @@ except (ImportError, AttributeError):  # other scipy layouts: through linprog
     _hcore = None
 
 BACKENDS = ("clarabel", "osqp", "highs", "cvxpy")
+# L1 stages of this many variables or more go to HiGHS in split variables (`_split_columns`),
+# smaller ones in epigraph form (`_epigraph_rows`): measured on a 10^5-line run's stages,
+# 400-3,500 variables: 193 -> 119 ms in all; 100-400 variables: 224 -> 274 ms.
+SPLIT_FORM_MIN = 400
 TOL = 1e-10
 # Clarabel needs 1e-12 to reach 1e-9 relative objective agreement on degenerate windows
 # (measured 2e-8 at 1e-10, 2e-10 at 1e-12).
@@ -174,9 +178,13 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
         d = _cvxpy(stage)
         return None if d is None else _clip(d, stage)
     if backend == "highs" and stage.weights is not None and _hcore is not None:
+        v = stage.K * stage.n
+        if v >= SPLIT_FORM_MIN:
+            z = _run_highs(*_split_columns(stage))
+            return None if z is None else _clip(z[:v] - z[v:], stage)
         # the epigraph LP straight into HiGHS' column-wise form (no SparseQP in between)
         z = _run_highs(*_epigraph_rows(stage))
-        return None if z is None else _clip(z[: stage.K * stage.n], stage)
+        return None if z is None else _clip(z[:v], stage)
     lsq_on_clarabel = stage.weights is None and backend in ("clarabel", "highs")
     # Clarabel gets the LSQ stage in normal-equation form (35 % faster on face-pass windows,
     # same optimum to ~1e-11 relative); the residual-variable form is its fallback
@@ -461,6 +469,35 @@ def _epigraph_rows(
     row_up = np.concatenate([stage.h, np.zeros(2 * v), stage.beq])
     lb = np.concatenate([stage.lb, np.zeros(v)])
     ub = np.concatenate([stage.ub, np.full(v, np.inf)])
+    return c, A, row_lo, row_up, lb, ub
+
+
+def _split_columns(
+    stage: Stage,
+) -> tuple[np.ndarray, sp.csc_matrix, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The L1 stage as an LP in split variables d = p - m (p, m >= 0) in HiGHS' form
+    min w^T (p + m),  [G -G] z <= h,  [Aeq -Aeq] z = beq,  z = [p, m] (2v,), with the bounds
+    lb <= d <= ub on the parts: p in [max(lb, 0), max(ub, 0)], m in [max(-ub, 0),
+    max(-lb, 0)] (lb > 0 leaves m = 0, ub < 0 leaves p = 0; else every d in [lb, ub] has
+    such parts). No epigraph rows: s + q rows instead of s + 2v + q, 35-40 % less HiGHS time
+    on the 400-3,500-variable stages of the face passes, the same optimum (for smaller stages
+    the epigraph form is faster). Returns (c, A, row_lo, row_up, lb, ub); A CSC.
+    """
+    assert stage.weights is not None
+    GA = sp.vstack([stage.G, stage.Aeq], format="csc")
+    if not GA.has_sorted_indices:
+        GA = GA.sorted_indices()
+    s, nnz = stage.G.shape[0], GA.nnz
+    indptr = np.concatenate([GA.indptr[:-1], GA.indptr + nnz]).astype(np.int32)
+    A = sp.csc_matrix(
+        (np.concatenate([GA.data, -GA.data]), np.concatenate([GA.indices, GA.indices]), indptr),
+        shape=(GA.shape[0], 2 * GA.shape[1]),
+    )
+    c = np.concatenate([stage.weights, stage.weights])
+    row_lo = np.concatenate([np.full(s, -np.inf), stage.beq])
+    row_up = np.concatenate([stage.h, stage.beq])
+    lb = np.concatenate([np.maximum(stage.lb, 0.0), np.maximum(-stage.ub, 0.0)])
+    ub = np.concatenate([np.maximum(stage.ub, 0.0), np.maximum(-stage.lb, 0.0)])
     return c, A, row_lo, row_up, lb, ub
 
 

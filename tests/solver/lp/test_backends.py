@@ -13,7 +13,7 @@ from tests.solver.lp.oracles import block_l1_highs, direction_matrix
 from tests.solver.lp.paths import objective, reversing_path
 
 
-def _random_window(seed: int) -> tuple[Stage, np.ndarray, np.ndarray]:
+def _random_window(seed: int, K: int | None = None) -> tuple[Stage, np.ndarray, np.ndarray]:
     """A feasible window stage whose optimum has binding bounds and direction rows.
 
     Built around a random feasible point d0: equalities through d0, a third of the direction
@@ -21,7 +21,7 @@ def _random_window(seed: int) -> tuple[Stage, np.ndarray, np.ndarray]:
     (K, m, n) / (K, m) equalities for the independent oracle.
     """
     rng = np.random.default_rng(seed)
-    K = int(rng.integers(5, 16))
+    K = int(rng.integers(5, 16)) if K is None else K
     n = int(rng.integers(3, 6))
     m = int(rng.integers(1, n))
     A = rng.normal(size=(K, m, n))
@@ -309,3 +309,34 @@ def test_clarabel_data_is_the_stacked_matrices_entry_for_entry(seed: int) -> Non
             assert np.array_equal(got.indices, want.indices)
             assert np.array_equal(got.data, want.data)
         assert np.array_equal(b, np.concatenate([this.beq, this.h, bh]))
+
+
+@pytest.mark.skipif(backends._hcore is None, reason="scipy's HiGHS bindings not found")
+@pytest.mark.parametrize("seed", range(10))
+def test_large_l1_stages_in_split_variables_meet_the_epigraph_optimum(seed: int) -> None:
+    """Stages of SPLIT_FORM_MIN+ variables go to HiGHS as d = p - m: the optimal value of the
+    epigraph LP (linprog), every constraint, and boxes that leave 0 out (lb > 0, ub < 0)."""
+    stage, _, _ = _random_window(seed, K=int(np.random.default_rng(seed).integers(110, 160)))
+    v = stage.K * stage.n
+    assert v >= backends.SPLIT_FORM_MIN
+    lb, ub = stage.lb.copy(), stage.ub.copy()
+    pos = np.flatnonzero(lb > 0)[:3]
+    neg = np.flatnonzero(ub < 0)[:3]
+    assert pos.size or neg.size  # the box cases are exercised
+    stage = Stage(stage.K, stage.n, stage.weights, None, None, stage.Aeq, stage.beq, stage.G,
+                  stage.h, lb, ub)  # fmt: skip
+    ref = backends._highs_linprog(backends.to_sparse_qp(stage))
+    assert ref is not None
+    d = solve_stage(stage, "highs")
+    assert d is not None
+    f_ref = _l1(stage, ref[:v])
+    assert _l1(stage, d) == pytest.approx(f_ref, rel=1e-9, abs=1e-12)
+    assert np.all(stage.G @ d <= stage.h + 1e-9)
+    np.testing.assert_allclose(stage.Aeq @ d, stage.beq, atol=1e-9)
+    assert np.all(d >= stage.lb) and np.all(d <= stage.ub)
+    # an infeasible one stays infeasible
+    bad_beq = stage.beq.copy()
+    bad_beq[0] += 1e3 * (1.0 + abs(bad_beq[0]))
+    bad = Stage(stage.K, stage.n, stage.weights, None, None, stage.Aeq, bad_beq, stage.G,
+                stage.h, lb, ub)  # fmt: skip
+    assert solve_stage(bad, "highs") is None
