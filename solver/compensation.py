@@ -173,7 +173,7 @@ def _chunked_jacobian(k: Kinematics, q: Array) -> Array:
     J = np.empty((len(q), 6, len(k.axes)))
 
     def one(s: int) -> None:  # each batch writes its own rows: no parts and joined copy
-        J[s : s + CHUNK] = k.jacobian(q[s : s + CHUNK])
+        k.jacobian(q[s : s + CHUNK], out=J[s : s + CHUNK])
 
     thread_map(one, range(0, len(q), CHUNK))
     return J

@@ -155,11 +155,15 @@ class Kinematics:
         """Volumetric error twist [EXV..ECV] (N, 6) at commands q, and the outside mask."""
         return self.residual_twist(q, q)
 
-    def jacobian(self, q: Array) -> Array:
-        """Body Jacobian of T_wt nominal in the DCL frame, (N, 6, n); rotary columns per rad."""
+    def jacobian(self, q: Array, out: Array | None = None) -> Array:
+        """Body Jacobian of T_wt nominal in the DCL frame, (N, 6, n); rotary columns per rad.
+
+        out: (N, 6, n) to write it into (every entry is written), else a new array."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         n_pts = q.shape[0]
-        J = np.zeros((n_pts, 6, len(self.axes)))
+        J = np.empty((n_pts, 6, len(self.axes))) if out is None else out
+        if len(self._order) < len(self.axes):  # an axis outside the chain has no column
+            J[...] = 0.0
         Q = Poses.constant(self._tool, n_pts)  # product of the factors right of the current one
         for m in reversed(self._order):
             v, w = m.screw[:3], m.screw[3:]

@@ -102,6 +102,10 @@ def test_jacobian_equals_finite_differences(topology: str) -> None:
     Jfd = _fd_jacobian(k, q)
     scale = np.maximum(1.0, np.abs(J))
     assert np.max(np.abs(J - Jfd) / scale) < 1e-9
+    # written into a given (here NaN-filled) array: every entry, the same values
+    out = np.full(J.shape, np.nan)
+    assert k.jacobian(q, out=out) is out
+    assert np.array_equal(out, J)
 
 
 def test_zero_errors_give_zero_twist() -> None:
