@@ -328,9 +328,8 @@ def compensate_points(
     upper[is_fixed] = 0.0
     delta = np.zeros_like(q0)  # the free part; the correction is delta + imposed
     residual, residual_f = error, error_f
-    # the error is kept for the outcome (48 MB at 10^6 points instead of a sixth pass of the
-    # kinematics); its feature-frame copy is made again then (memory: not held while solving)
-    del error_f
+    # computed again for the outcome: not held while the steps solve (memory)
+    del error, error_f
     if np.any(imposed):
         residual, _ = _chunked_twist(k, q0, q0 + imposed)
         residual_f = R.apply(residual)
@@ -467,6 +466,7 @@ def compensate_points(
             break
 
     del A, A_lp, factor, b, problem  # the steps' arrays: not held for the outcome
+    error, _ = _chunked_twist(k, q0, q0)
     error_f = R.apply(error)
     cancelled = _cancelled(residual_f, tol, relevant)
     cause = np.where(
