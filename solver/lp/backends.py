@@ -22,6 +22,8 @@ Backends:
   through the bindings scipy ships for linprog(method="highs") with linprog's options, the
   epigraph LP written straight into column-wise form (`_epigraph_rows`); the same model and
   HiGHS build as linprog, so the same vertex (bit for bit), 41 -> 28 ms per 700-point window.
+  Stages of SPLIT_FORM_MIN+ variables go in split variables instead (`_split_columns`: no
+  epigraph rows; the same optimal value, possibly another vertex of a degenerate optimal face).
   Where those bindings are missing, through linprog itself.
   HiGHS' QP solver is not used for the LSQ stage (phase 1 of the relaxed problem): that stage
   falls back to Clarabel, documented here and in the README of the layer.
