@@ -424,7 +424,7 @@ def compensate_points(
                 sol.reversal_held[same] = reversal_held[same]
                 sol.general[same] = general[same]
             status, reversal_held, general = sol.status, sol.reversal_held, sol.general
-            left = np.abs(sol.residual) > tol[rows]  # the components the LP leaves
+            left = _beyond(sol.residual, tol[rows])  # the components the LP leaves
             # not needed for the nonlinear check that follows (memory)
             del sol
             problem, b = None, np.zeros((0, 6))
@@ -511,6 +511,17 @@ def _cancelled(residual_f: Array, tol: Array, relevant: Array) -> Array:
     def one(s: int) -> None:
         sl = slice(s, s + CHUNK)
         out[sl] = np.all((np.abs(residual_f[sl]) <= tol) | ~relevant[sl], axis=1)
+
+    thread_map(one, range(0, len(out), CHUNK))
+    return out
+
+
+def _beyond(residual: Array, tol: Array) -> Array:
+    """(N, m) |residual| > tol (m,), in batches."""
+    out = np.empty(residual.shape, dtype=bool)
+
+    def one(s: int) -> None:
+        np.greater(np.abs(residual[s : s + CHUNK]), tol, out=out[s : s + CHUNK])
 
     thread_map(one, range(0, len(out), CHUNK))
     return out

@@ -80,8 +80,15 @@ def _windows(
 
 def _idle_runs(rules: direction.StepRules) -> tuple[np.ndarray, np.ndarray]:
     """First and last step of the idle run through each step (see `_windows`)."""
-    sticky = np.any(rules.hold | ((rules.sign != 0) & (rules.const == 0)), axis=1)
-    K = sticky.size
+    K = rules.sign.shape[0]
+    sticky = np.empty(K, dtype=bool)
+
+    def one(s: int) -> None:
+        sl = slice(s, s + ROWS)
+        idle = rules.hold[sl] | ((rules.sign[sl] != 0) & (rules.const[sl] == 0))
+        sticky[sl] = np.any(idle, axis=1)
+
+    thread_map(one, range(0, K, ROWS))
     idx = np.arange(K)
     start = np.maximum.accumulate(np.where(sticky, -1, idx))  # last non-idle step <= k
     start = np.where(sticky, start + 1, idx)
@@ -319,9 +326,15 @@ def _singular(
         gap = np.abs(residual[c] - free_residual(factor, b, c))
         out[c] = np.all(gap <= tol, axis=1)
 
-    thread_map(one, range(0, cand.size, ROWS))
     sp = factor.special
-    out[sp] = (factor.rank[sp] < m) & np.all(np.abs(residual[sp] - res_free_sp) <= tol, axis=1)
+
+    def special(s: int) -> None:  # the uncertified points, in batches (no gathered copies)
+        k = sp[s : s + ROWS]
+        gap = np.abs(residual[k] - res_free_sp[s : s + ROWS])
+        out[k] = (factor.rank[k] < m) & np.all(gap <= tol, axis=1)
+
+    thread_map(one, range(0, cand.size, ROWS))
+    thread_map(special, range(0, sp.size, ROWS))
     return out
 
 
