@@ -510,7 +510,7 @@ class Writer:
         dletter = axes[d]
         # R: never on a simple line (sticky)
         new_r = round_to(r_want, res)
-        if abs(new_r - (cy.r_word + self.r_delta)) < half:
+        if _sticky_holds(r_want, new_r, cy.r_word + self.r_delta, half):
             new_r = cy.r_word + self.r_delta
         else:
             inserts.append(f"{sep}{'r' if lower else 'R'}{format_number(new_r, res)}")
@@ -527,7 +527,7 @@ class Writer:
                 edits.append((mz.start(2), mz.end(), format_number(new_z, dec, num)))
         else:
             new_z = round_to(z_want, res)
-            if abs(new_z - (cy.z_word + self.z_delta)) < half:
+            if _sticky_holds(z_want, new_z, cy.z_word + self.z_delta, half):
                 new_z = cy.z_word + self.z_delta
             else:
                 inserts.append(f"{sep}{dletter.lower() if lower else dletter}"
@@ -636,7 +636,7 @@ class Writer:
                     edit.replace(w.num_start, w.end, format_number(new, dec, w.number))
             else:
                 new = round_to(want, res)
-                if abs(new - (nominal + delta)) < 0.5 * 10.0 ** -res:
+                if _sticky_holds(want, new, nominal + delta, 0.5 * 10.0 ** -res):
                     new = nominal + delta
                 else:
                     shown = letter.lower() if lower else letter
@@ -654,6 +654,15 @@ class Writer:
             new_applied[d] = self.il_applied
         self.applied = new_applied
         return edit.result()
+
+
+def _sticky_holds(want: float, rounded: float, current: float, half: float) -> bool:
+    """A canned cycle's sticky R or bottom value `current` (what the last written word set,
+    in program units; it may carry more decimals than the resolution) stays as it is when the
+    value wanted differs from it by less than half a unit, or rounds to within half a unit of
+    it. Rounding alone would insert a word on the line after `Z-20.507085` even with no
+    correction (-20.50709 is half a unit away)."""
+    return abs(want - current) < half or abs(rounded - current) < half
 
 
 def write_program(data: ProgramData, corrections: np.ndarray) -> WriteResult:

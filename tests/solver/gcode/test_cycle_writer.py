@@ -126,3 +126,25 @@ def test_rotary_correction_in_cycle_is_refused_the_same() -> None:
             mp.setattr(writer, "FAST_CYCLES", fast)
             with pytest.raises(GcodeError, match="line 3"):
                 prog.write(corr, None)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+@pytest.mark.parametrize(
+    ("units", "bottom", "r_word"),
+    [("G20", "Z-20.507085", "R.250005"), ("G21", "Z-20.50705", "R2.00005")],
+)
+def test_sticky_words_off_the_resolution_stay_without_corrections(
+    fast: bool, units: str, bottom: str, r_word: str
+) -> None:
+    """A bottom (or R) word with more decimals than the resolution is sticky for the lines
+    after it: with zero corrections nothing is inserted there, although rounding it to the
+    resolution lands exactly half a unit away (found by the property test above)."""
+    text = "\n".join([
+        f"{units} G90 G17 G94", "G0 X0 Y0 Z50 B0 C0",
+        f"G98 G81 X1. Y2. Z-10. {r_word} F150.", f"X-66.346 Y-55.794 {bottom}", "X94.5784",
+        "X15 Y-.8635", "G80", "G0 Z50", "M2",
+    ]) + "\n"  # fmt: skip
+    out = _write(text, AX5, "zero", 0, fast)
+    assert not isinstance(out, str)
+    assert out[0] == text
+    assert out[1:] == (0, 0, 0)
