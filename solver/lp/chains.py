@@ -183,9 +183,9 @@ def solver_bounds(red: ReducedChains) -> tuple[np.ndarray, np.ndarray]:
     with np.errstate(invalid="ignore"):
         implied_up = red.ub[lo_var] + rhs <= red.ub[hi_var]  # ub[hi_var] follows from ub[lo_var]
         implied_lo = red.lb[hi_var] - rhs >= red.lb[lo_var]  # lb[lo_var] follows from lb[hi_var]
-    for implied, dropped, source, out in (
-        (implied_up, hi_var, lo_var, ub),
-        (implied_lo, lo_var, hi_var, lb),
+    for implied, dropped, source, out, open_end in (
+        (implied_up, hi_var, lo_var, ub, np.inf),
+        (implied_lo, lo_var, hi_var, lb, -np.inf),
     ):
         later = implied & (source > dropped)  # implied from a higher index
         if per_axis:
@@ -196,5 +196,5 @@ def solver_bounds(red: ReducedChains) -> tuple[np.ndarray, np.ndarray]:
             use = np.where(gain[axis[dropped]] > 0, earlier, later)
         else:
             use = later
-        out[dropped[use]] = np.inf if out is ub else -np.inf
+        out[dropped[use]] = open_end
     return lb, ub

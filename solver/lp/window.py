@@ -371,15 +371,16 @@ def _phase1_reduced(
     keep = red.kept.reshape(-1)
     v = int(keep.sum())
     lb_r, ub_r = red.lb, red.ub
-    open_lb, open_ub = solver_bounds(red)
     cross = lb_r > ub_r
     if np.any(cross):
         # summed steps round: a crossing within the rules' tolerance is a pinned variable
         if np.any(lb_r[cross] - ub_r[cross] > DIR_TOL * (1.0 + np.abs(ub_r[cross]))):
             return None, None
         mid = 0.5 * (lb_r + ub_r)
-        lb_r, ub_r = np.where(cross, mid, lb_r), np.where(cross, mid, ub_r)
-        open_lb, open_ub = lb_r, ub_r  # pinned variables keep all their bounds
+        # pinned variables keep all their bounds
+        open_lb, open_ub = np.where(cross, mid, lb_r), np.where(cross, mid, ub_r)
+    else:
+        open_lb, open_ub = solver_bounds(red)
     stage = Stage(v, 1, None, R[:, keep], rr, red.H, red.g, red.G, red.h, open_lb, open_ub)
     x = solve_stage(stage, backend)
     if x is None:
