@@ -1,7 +1,7 @@
 # syntax=docker/dockerfile:1
 # vecomp service image (multi-stage).
 #
-#   builder: python3 + venv, pip installs the project's binary wheels into /opt/venv
+#   builder: python3 + venv + gcc, pip installs the binary wheels and builds the project into /opt/venv
 #   final:   the same base + /opt/venv, non-root user, no compilers, HEALTHCHECK
 #
 # BASE_IMAGE must provide (or be able to apt-get install) python3 >= 3.11 with venv:
@@ -24,11 +24,19 @@ ENV DEBIAN_FRONTEND=noninteractive \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PYTHONDONTWRITEBYTECODE=1
 
-# python3 + venv from apt only if the base lacks them (the debootstrap base and python:*-slim have them).
+# python3 + venv from apt only if the base lacks them (the debootstrap base and python:*-slim have
+# them); a C compiler and the Python headers for the compiled kinematics kernel (solver/_chain.c),
+# in this stage only.
 RUN set -eu; \
-    if ! python3 -c 'import sys, venv, ensurepip; assert sys.version_info >= (3, 11)' 2>/dev/null; then \
+    pkgs=""; \
+    python3 -c 'import sys, venv, ensurepip; assert sys.version_info >= (3, 11)' 2>/dev/null \
+        || pkgs="python3 python3-venv"; \
+    command -v gcc >/dev/null 2>&1 || pkgs="$pkgs gcc libc6-dev"; \
+    python3 -c 'import sysconfig, os, sys; sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h")))' \
+        || pkgs="$pkgs python3-dev"; \
+    if [ -n "$pkgs" ]; then \
         apt-get update; \
-        apt-get install -y --no-install-recommends python3 python3-venv; \
+        apt-get install -y --no-install-recommends $pkgs; \
         rm -rf /var/lib/apt/lists/*; \
     fi; \
     python3 -m venv /opt/venv
@@ -47,9 +55,9 @@ RUN set -eu; \
     python3 -c 'import tomllib; print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["dependencies"]))' > /tmp/requirements.txt; \
     /opt/venv/bin/pip install --only-binary=:all: -r /tmp/requirements.txt
 
-# Then the project itself (pure Python; its build backend is fetched as wheels). pip is removed
-# from the venv afterwards: the final image installs nothing.
-COPY README.md ./
+# Then the project itself (Python and one C extension; its build backend is fetched as wheels).
+# pip is removed from the venv afterwards: the final image installs nothing.
+COPY README.md setup.py ./
 COPY solver ./solver
 COPY service ./service
 RUN set -eu; \
@@ -59,7 +67,7 @@ RUN set -eu; \
     /opt/venv/bin/pip check; \
     /opt/venv/bin/python -m pip uninstall -y -q pip; \
     /opt/venv/bin/vecomp --version; \
-    /opt/venv/bin/python -c 'import solver, service'
+    /opt/venv/bin/python -c 'import solver, service, solver._chain'
 
 # --------------------------------------------------------------------------- final
 FROM ${BASE_IMAGE} AS final

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from solver import chain_program
+from solver.chain_program import ChainProgram
 from solver.machine import Machine
 from solver.poses import Poses, rotation_vector_soa
 from solver.transforms import Array, inverse, rotation_xyz, translation
@@ -78,6 +80,11 @@ class Kinematics:
         ]
         self._wp_from_base = [models[a] for a in topo.workpiece_from_base]
         self._tool_from_base = [models[a] for a in topo.tool_from_base]
+        # the axes whose error components are evaluated (one (N, 6) source each, after q)
+        self._with_components = [m for m in self._order if m.has_components]
+        self._twist_program = self._residual_twist_program()
+        self._jacobian_program = self._body_jacobian_program()
+        self.compiled = chain_program.COMPILED
 
     # -- nominal ---------------------------------------------------------------------------
     @staticmethod
@@ -146,7 +153,28 @@ class Kinematics:
 
     # -- error and Jacobian ----------------------------------------------------------------
     def residual_twist(self, q_desired: Array, q_command: Array) -> tuple[Array, Array]:
-        """twist(T_nom(q_desired)^-1 T_act(q_command)), (N, 6) mm/rad in the DCL frame; outside."""
+        """twist(T_nom(q_desired)^-1 T_act(q_command)), (N, 6) mm/rad in the DCL frame; outside.
+
+        The compiled kernel when built, else `residual_twist_numpy` (the same operations)."""
+        if not self.compiled:
+            return self.residual_twist_numpy(q_desired, q_command)
+        q_desired = np.atleast_2d(np.asarray(q_desired, dtype=float))
+        q_command = np.atleast_2d(np.asarray(q_command, dtype=float))
+        n_pts = q_command.shape[0]
+        outside = np.zeros(n_pts, dtype=bool)
+        sources = [q_desired, q_command]
+        for m in self._with_components:
+            e, o = self.machine.calibration.component_errors(
+                m.letter, q_command[:, m.column] * m.to_command
+            )
+            sources.append(e)
+            outside |= o
+        twist = np.empty((n_pts, 6))
+        self._twist_program.run(tuple(sources), twist)
+        return twist, outside
+
+    def residual_twist_numpy(self, q_desired: Array, q_command: Array) -> tuple[Array, Array]:
+        """`residual_twist` in numpy (the reference of the compiled kernel)."""
         T_act, outside = self.actual_poses(q_command)
         D = self.nominal_poses(q_desired).relative(T_act)
         return np.concatenate([D.t, rotation_vector_soa(D.R)]).T.copy(), outside
@@ -158,7 +186,22 @@ class Kinematics:
     def jacobian(self, q: Array, out: Array | None = None) -> Array:
         """Body Jacobian of T_wt nominal in the DCL frame, (N, 6, n); rotary columns per rad.
 
-        out: (N, 6, n) to write it into (every entry is written), else a new array."""
+        out: (N, 6, n) C-contiguous to write it into (every entry is written), else a new
+        array. The compiled kernel when built, else `jacobian_numpy`."""
+        if not self.compiled:
+            return self.jacobian_numpy(q, out)
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        n_pts, n = q.shape[0], len(self.axes)
+        J = np.empty((n_pts, 6, n)) if out is None else out
+        if not J.flags.c_contiguous:
+            return self.jacobian_numpy(q, out)
+        if len(self._order) < n:  # an axis outside the chain has no column
+            J[...] = 0.0
+        self._jacobian_program.run((q,), J.reshape(n_pts, 6 * n))
+        return J
+
+    def jacobian_numpy(self, q: Array, out: Array | None = None) -> Array:
+        """`jacobian` in numpy (the reference of the compiled kernel)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         n_pts = q.shape[0]
         J = np.empty((n_pts, 6, len(self.axes))) if out is None else out
@@ -180,6 +223,77 @@ class Kinematics:
             else:
                 Q.pre_translate_along(m.base_axis, amount)
         return J
+
+    # -- the compiled kernel's programs (each op is one Poses method above) ----------------
+    def _apply_nominal_op(self, prog: ChainProgram, reg: int, m: _AxisModel, source: int,
+                          scale: float, pre: bool) -> None:  # fmt: skip
+        """`_apply_nominal` (or its left-multiplying form in the Jacobian) as program ops."""
+        if m.rotary:
+            if pre:
+                prog.pre_translate(reg, -m.pivot)
+                prog.pre_rotate(reg, m.base_axis, source, m.column, scale)
+                prog.pre_translate(reg, m.pivot)
+            else:
+                prog.translate(reg, m.pivot)
+                prog.rotate(reg, m.base_axis, source, m.column, scale)
+                prog.translate(reg, -m.pivot)
+        elif pre:
+            prog.pre_translate_along(reg, m.base_axis, source, m.column, scale)
+        else:
+            prog.translate_along(reg, m.base_axis, source, m.column, scale)
+
+    def _residual_twist_program(self) -> ChainProgram:
+        """Registers: 0 nominal T_wt(q_desired), 1 T_bw, 2 T_bt (q_command). Sources:
+        0 q_desired, 1 q_command, then e (N, 6) of each axis in `_with_components`."""
+        prog = ChainProgram(3)
+        prog.constant(0, self._setup_inv)
+        for m in self._order:
+            self._apply_nominal_op(prog, 0, m, 0, m.sign_in_chain * m.direction, pre=False)
+        prog.translate(0, self._tool_offset)
+        e_source = {m.letter: 2 + i for i, m in enumerate(self._with_components)}
+
+        def actual(reg: int, m: _AxisModel) -> None:
+            if m.location is not None:
+                prog.apply_constant(reg, m.location)
+            if m.rotary:
+                prog.rotate(reg, m.base_axis, 1, m.column, m.direction)
+                prog.translate(reg, -m.pivot)
+            else:
+                prog.translate_along(reg, m.base_axis, 1, m.column, m.direction)
+            if m.has_components:
+                # only the directions the calibration has: the others are zero, which the
+                # numpy path skips (a zero is an exact no-op: t + 0, a rotation by 0)
+                present = {c.direction for c in self.machine.calibration.components[m.letter]}
+                for axis in range(3):
+                    if axis in present:
+                        prog.translate_along(reg, axis, e_source[m.letter], axis, 1.0)
+                for axis in range(3):
+                    if 3 + axis in present:
+                        prog.rotate(reg, axis, e_source[m.letter], 3 + axis, 1.0)
+
+        prog.identity(1)
+        for m in self._wp_from_base:
+            actual(1, m)
+        prog.apply_constant(1, self.machine.setup)
+        prog.identity(2)
+        for m in self._tool_from_base:
+            actual(2, m)
+        prog.translate(2, self._tool_offset)
+        prog.relative(1, 1, 2)
+        prog.relative(0, 0, 1)
+        prog.twist(0)
+        return prog
+
+    def _body_jacobian_program(self) -> ChainProgram:
+        """Register 0: Q, the product of the factors right of the current one; source 0 q."""
+        prog = ChainProgram(1)
+        prog.constant(0, self._tool)
+        n = len(self.axes)
+        for m in reversed(self._order):
+            c = m.sign_in_chain * m.direction
+            prog.jacobian_column(0, m.column, n, m.screw, c)
+            self._apply_nominal_op(prog, 0, m, 0, c, pre=True)
+        return prog
 
     # -- unit conversion -------------------------------------------------------------------
     def to_internal(self, commands: Array) -> Array:

@@ -1,0 +1,17 @@
+"""Build of the compiled kernels (everything else is in pyproject.toml).
+
+-ffp-contract=off: no fused multiply-add, so each operation rounds as numpy's does (the numpy
+implementation is the tests' reference).
+"""
+
+from setuptools import Extension, setup
+
+setup(
+    ext_modules=[
+        Extension(
+            "solver._chain",
+            ["solver/_chain.c"],
+            extra_compile_args=["-O2", "-ffp-contract=off", "-std=c99"],
+        )
+    ]
+)
