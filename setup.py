@@ -12,6 +12,7 @@ setup(
             "solver._chain",
             ["solver/_chain.c"],
             extra_compile_args=["-O2", "-ffp-contract=off", "-std=c99"],
-        )
+        ),
+        Extension("solver.gcode._splice", ["solver/gcode/_splice.c"], extra_compile_args=["-O2"]),
     ]
 )

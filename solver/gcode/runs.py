@@ -19,6 +19,11 @@ import numpy as np
 
 from solver.gcode.scan import AXIS_ORDER, C_AXIS, C_F, C_G, C_LF, NUMBERS_ONLY, TextScan
 
+try:  # the compiled formatter (solver/gcode/_splice.c); numpy's `_format` / `_splice` else
+    from solver.gcode import _splice  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - only in an unbuilt source tree
+    _splice = None
+
 if TYPE_CHECKING:
     from solver.gcode.blocks import Block
     from solver.gcode.writer import Writer
@@ -345,8 +350,12 @@ def _chunk_text(scan: TextScan, i0: int, r0: int, a: int, z: int, wd: _Words,
         pre_letter[slot_ins] = letters[ins_col] | lower
         line_start = scan.starts[i0 + r0 + ins_row]
         pre_blank[slot_ins] = (lp == line_start) | _BLANK_BYTE[buf[np.maximum(lp - 1, 0)]]
+    if _splice is not None:
+        flags = (plus | (lead << 1) | (pre_blank << 2)).astype(np.uint8)
+        out: bytes = _splice.splice(buf[a:z], p - a, q - a, u, r, flags, pre_letter)
+        return out
     mat, start = _format(u, r, np.unique(res).tolist(), plus, lead, pre_letter, pre_blank)
-    return _splice(buf[a:z], p - a, q - a, mat, start)
+    return _splice_numpy(buf[a:z], p - a, q - a, mat, start)
 
 
 def _format(units: np.ndarray, res: np.ndarray, res_values: list[int], plus: np.ndarray,
@@ -402,7 +411,7 @@ def _format(units: np.ndarray, res: np.ndarray, res_values: list[int], plus: np.
     return mat, start
 
 
-def _splice(region: np.ndarray, p: np.ndarray, q: np.ndarray, mat: np.ndarray,
+def _splice_numpy(region: np.ndarray, p: np.ndarray, q: np.ndarray, mat: np.ndarray,
             start: np.ndarray) -> bytes:
     """`region` with bytes p[j]..q[j] (sorted, relative) replaced by row j of `mat` from
     column `start[j]`."""

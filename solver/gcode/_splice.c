@@ -1,0 +1,147 @@
+/* Compiled number formatting and splicing of the G-code writer (module solver.gcode._splice).
+ *
+ * splice(region, p, q, units, res, flags, letters) -> bytes: `region` with bytes p[j]..q[j]
+ * (sorted, relative to the region, p[j] >= q[j-1]) replaced by the number units[j] * 10**-res[j]
+ * written with res[j] decimals, in the style solver.gcode.numbers.format_number keeps:
+ *   flags bit 0: an explicit '+' (when not negative); bit 1: no '0' before the point when the
+ *   integer part is 0 ('.5'); bit 2: a blank before an inserted word;
+ *   letters[j] != 0: an inserted word, its letter written before the number.
+ * Never "-0": units 0 has no sign. The numpy implementation (runs._format, runs._splice) is the
+ * tests' reference; this one runs with the GIL released and makes no temporaries.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stdint.h>
+#include <string.h>
+
+#define MAX_DECIMALS 12
+#define MAX_TEXT 48 /* blank, letter, sign, 19 integer digits, point, 12 decimals */
+
+static Py_ssize_t format_one(char *dst, int64_t u, int64_t rv, uint8_t flags, uint8_t letter)
+{
+    char tmp[MAX_TEXT];
+    int pos = MAX_TEXT;
+    int neg = u < 0;
+    uint64_t a = neg ? (uint64_t)(-(u + 1)) + 1u : (uint64_t)u;
+    uint64_t scale = 1;
+    for (int i = 0; i < rv; i++) scale *= 10u;
+    uint64_t ip = a / scale, fp = a % scale;
+    for (int i = 0; i < rv; i++) {
+        tmp[--pos] = (char)('0' + fp % 10u);
+        fp /= 10u;
+    }
+    tmp[--pos] = '.';
+    if (!(ip == 0 && (flags & 2))) {
+        do {
+            tmp[--pos] = (char)('0' + ip % 10u);
+            ip /= 10u;
+        } while (ip);
+    }
+    if (neg)
+        tmp[--pos] = '-';
+    else if (flags & 1)
+        tmp[--pos] = '+';
+    if (letter) {
+        tmp[--pos] = (char)letter;
+        if (flags & 4) tmp[--pos] = ' ';
+    }
+    Py_ssize_t len = MAX_TEXT - pos;
+    memcpy(dst, tmp + pos, (size_t)len);
+    return len;
+}
+
+typedef struct {
+    Py_buffer view;
+    int held;
+} buf_t;
+
+static int get_vector(PyObject *obj, buf_t *b, const char *name, const char *fmt, Py_ssize_t size,
+                      Py_ssize_t n)
+{
+    if (PyObject_GetBuffer(obj, &b->view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    b->held = 1;
+    const char *f = b->view.format ? b->view.format : "B";
+    if (f[0] == '<' || f[0] == '=' || f[0] == '@') f++;
+    int ok = b->view.ndim == 1 && b->view.itemsize == size &&
+             (strcmp(f, fmt) == 0 || (size == 8 && (strcmp(f, "l") == 0 || strcmp(f, "q") == 0)));
+    if (ok && n >= 0) ok = b->view.shape[0] == n;
+    if (!ok) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a contiguous 1-D array of %s%s", name,
+                     size == 8 ? "int64" : "uint8", n >= 0 ? " of the length of p" : "");
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *splice(PyObject *self, PyObject *args)
+{
+    PyObject *objs[7];
+    buf_t b[7];
+    const char *names[7] = {"region", "p", "q", "units", "res", "flags", "letters"};
+    const int sizes[7] = {1, 8, 8, 8, 8, 1, 1};
+    PyObject *out = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOO", &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
+                          &objs[5], &objs[6]))
+        return NULL;
+    memset(b, 0, sizeof(b));
+    Py_ssize_t e = -1;
+    for (int i = 0; i < 7; i++) {
+        if (get_vector(objs[i], &b[i], names[i], sizes[i] == 8 ? "q" : "B", sizes[i],
+                       i >= 2 ? e : -1) < 0)
+            goto done;
+        if (i == 1) e = b[1].view.shape[0];
+    }
+    const uint8_t *region = b[0].view.buf;
+    Py_ssize_t length = b[0].view.shape[0];
+    const int64_t *p = b[1].view.buf, *q = b[2].view.buf, *units = b[3].view.buf,
+                  *res = b[4].view.buf;
+    const uint8_t *flags = b[5].view.buf, *letters = b[6].view.buf;
+    Py_ssize_t prev = 0;
+    for (Py_ssize_t j = 0; j < e; j++) {
+        if (p[j] < prev || q[j] < p[j] || q[j] > length) {
+            PyErr_Format(PyExc_ValueError, "splice %zd: bytes %lld..%lld are not sorted in 0..%zd",
+                         j, (long long)p[j], (long long)q[j], length);
+            goto done;
+        }
+        if (res[j] < 1 || res[j] > MAX_DECIMALS || units[j] <= -1000000000000000000LL ||
+            units[j] >= 1000000000000000000LL) {
+            PyErr_Format(PyExc_ValueError, "splice %zd: number out of range", j);
+            goto done;
+        }
+        prev = q[j];
+    }
+    out = PyBytes_FromStringAndSize(NULL, length + e * MAX_TEXT);
+    if (!out) goto done;
+    char *dst = PyBytes_AS_STRING(out);
+    Py_ssize_t at = 0;
+    Py_BEGIN_ALLOW_THREADS
+    prev = 0;
+    for (Py_ssize_t j = 0; j < e; j++) {
+        memcpy(dst + at, region + prev, (size_t)(p[j] - prev));
+        at += p[j] - prev;
+        at += format_one(dst + at, units[j], res[j], flags[j], letters[j]);
+        prev = q[j];
+    }
+    memcpy(dst + at, region + prev, (size_t)(length - prev));
+    at += length - prev;
+    Py_END_ALLOW_THREADS
+    if (_PyBytes_Resize(&out, at) < 0) out = NULL;
+done:
+    for (int i = 0; i < 7; i++)
+        if (b[i].held) PyBuffer_Release(&b[i].view);
+    return out;
+}
+
+static PyMethodDef splice_methods[] = {
+    {"splice", splice, METH_VARARGS,
+     "splice(region, p, q, units, res, flags, letters) -> bytes (GIL released)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef splice_module = {
+    PyModuleDef_HEAD_INIT, "_splice", "Compiled number formatting of the G-code writer.", -1,
+    splice_methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__splice(void) { return PyModule_Create(&splice_module); }
