@@ -13,6 +13,7 @@ setup(
             ["solver/_chain.c"],
             extra_compile_args=["-O2", "-ffp-contract=off", "-std=c99"],
         ),
+        Extension("solver.lp._basic", ["solver/lp/_basic.c"], extra_compile_args=["-O2"]),
         Extension("solver.gcode._splice", ["solver/gcode/_splice.c"], extra_compile_args=["-O2"]),
     ]
 )

@@ -41,6 +41,11 @@ import numpy as np
 
 from solver.threads import thread_map
 
+try:  # the compiled per-point enumeration (solver/lp/_basic.c); numpy's below else
+    from solver.lp import _basic  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - only in an unbuilt source tree
+    _basic = None
+
 # sigma_min / sigma_max lower bound above which full row rank is certified without an SVD.
 # Well above rank_tol (1e-9) so that rounding in det(M M^T) cannot certify a singular point.
 CERTIFY_RATIO = 1e-5
@@ -242,7 +247,27 @@ def best_basic_from(
     with Mr unchanged the basis is still optimal wherever the new solution has the same signs
     (one r x r solve instead of all C(n, r)). The other points are enumerated.
     Returns y (G, n) and the bases and signs to try next time.
+
+    The compiled kernel when built (the same rules, each basis solved by one arithmetic
+    whichever path asks), else `best_basic_from_numpy`.
     """
+    G, r, n = Mr.shape
+    if _basic is None or n > 8:
+        return best_basic_from_numpy(Mr, c, cols, signs)
+    y = np.empty((G, n))
+    cols_out = np.empty((G, r), dtype=np.int64)
+    signs_out = np.empty((G, r), dtype=np.int8)
+    _basic.best_basic(np.ascontiguousarray(Mr, dtype=float), np.ascontiguousarray(c, dtype=float),
+                      np.ascontiguousarray(cols, dtype=np.int64),
+                      np.ascontiguousarray(signs, dtype=np.int8), y, cols_out, signs_out,
+                      BASIS_DET_RATIO)  # fmt: skip
+    return y, cols_out.astype(np.intp, copy=False), signs_out
+
+
+def best_basic_from_numpy(
+    Mr: np.ndarray, c: np.ndarray, cols: np.ndarray, signs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`best_basic_from` in numpy (the reference of the compiled kernel)."""
     G, r, n = Mr.shape
     y = np.zeros((G, n))
     cols_out = np.full((G, r), -1, dtype=np.intp)

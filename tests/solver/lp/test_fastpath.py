@@ -338,7 +338,7 @@ def test_the_previous_basis_gives_the_optimum_of_a_nearby_rhs(m: int, n: int) ->
 
     fp._best_basic = counted  # type: ignore[assignment]
     try:
-        y, cols2, signs2 = fp.best_basic_from(M, b2, cols, signs)
+        y, cols2, signs2 = fp.best_basic_from_numpy(M, b2, cols, signs)
     finally:
         fp._best_basic = orig
     assert sum(calls) < 100  # most points kept their basis (one solve, no enumeration)
