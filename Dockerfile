@@ -67,7 +67,7 @@ RUN set -eu; \
     /opt/venv/bin/pip check; \
     /opt/venv/bin/python -m pip uninstall -y -q pip; \
     /opt/venv/bin/vecomp --version; \
-    cd /tmp && /opt/venv/bin/python -c 'import solver._chain, solver.gcode._splice, service'
+    cd /tmp && /opt/venv/bin/python -c 'import solver._chain, solver.gcode._text, service'
 
 # --------------------------------------------------------------------------- final
 FROM ${BASE_IMAGE} AS final

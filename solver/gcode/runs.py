@@ -19,10 +19,10 @@ import numpy as np
 
 from solver.gcode.scan import AXIS_ORDER, C_AXIS, C_F, C_G, C_LF, NUMBERS_ONLY, TextScan
 
-try:  # the compiled formatter (solver/gcode/_splice.c); numpy's `_format` / `_splice` else
-    from solver.gcode import _splice  # type: ignore[attr-defined]
+try:  # the compiled number reader and formatter (solver/gcode/_text.c); numpy's else
+    from solver.gcode import _text  # type: ignore[attr-defined]
 except ImportError:  # pragma: no cover - only in an unbuilt source tree
-    _splice = None
+    _text = None
 
 if TYPE_CHECKING:
     from solver.gcode.blocks import Block
@@ -87,16 +87,10 @@ def parse_run(scan: TextScan, i0: int, i1: int, axes: tuple[str, ...], start_mot
         letter = ~is_lf
         lcode = codes[letter]
         lrow = row[letter]
-        # np.fromstring stops (with a DeprecationWarning, an error under -W error) at a number
-        # it cannot read to its end (`1.2.3`): then the sentinel 0 is not read.
-        try:
-            values = np.fromstring(raw[s:e].translate(NUMBERS_ONLY) + b" 0", sep=" ")
-        except ValueError:
-            values = np.zeros(0)
-        if len(values) != len(lcode) + 1:
+        values = _numbers(raw, s, e, len(lcode))
+        if values is None:
             bad = scan.multi_dot_lines(i0, i1)
             return bad if bad.size else np.arange(i0, i1)
-        values = values[:-1]
         huge = ~(np.abs(values) < MAX_ABS_VALUE)
         if huge.any():
             return np.unique(lrow[huge]) + i0
@@ -115,6 +109,26 @@ def parse_run(scan: TextScan, i0: int, i1: int, axes: tuple[str, ...], start_mot
     tr = scan.token_index([bounds[0], bounds[-1]])
     info = RunInfo(present.reshape(k, n), vals.reshape(k, n), int(tr[0]), int(tr[1]))
     return info, motion, feed, has_feed
+
+
+def _numbers(raw: bytes, s: int, e: int, expected: int) -> np.ndarray | None:
+    """The `expected` numbers of raw[s:e] (runs of number characters), None when they are not
+    that many plain numbers."""
+    if _text is not None:
+        out = np.empty(expected)
+        count = _text.parse_numbers(memoryview(raw)[s:e], out)
+        if count != -2:  # -1: not plain numbers, -3: more than expected
+            return out if count == expected else None
+        # -2: more digits than the exact path holds: numpy reads them
+    # np.fromstring stops (with a DeprecationWarning, an error under -W error) at a number
+    # it cannot read to its end (`1.2.3`): then the sentinel 0 is not read.
+    try:
+        values = np.fromstring(raw[s:e].translate(NUMBERS_ONLY) + b" 0", sep=" ")
+    except ValueError:
+        return None
+    if len(values) != expected + 1:
+        return None
+    return values[:-1]
 
 
 def _forward_fill(values: np.ndarray, mask: np.ndarray, initial: float) -> np.ndarray:
@@ -350,9 +364,9 @@ def _chunk_text(scan: TextScan, i0: int, r0: int, a: int, z: int, wd: _Words,
         pre_letter[slot_ins] = letters[ins_col] | lower
         line_start = scan.starts[i0 + r0 + ins_row]
         pre_blank[slot_ins] = (lp == line_start) | _BLANK_BYTE[buf[np.maximum(lp - 1, 0)]]
-    if _splice is not None:
+    if _text is not None:
         flags = (plus | (lead << 1) | (pre_blank << 2)).astype(np.uint8)
-        out: bytes = _splice.splice(buf[a:z], p - a, q - a, u, r, flags, pre_letter)
+        out: bytes = _text.splice(buf[a:z], p - a, q - a, u, r, flags, pre_letter)
         return out
     mat, start = _format(u, r, np.unique(res).tolist(), plus, lead, pre_letter, pre_blank)
     return _splice_numpy(buf[a:z], p - a, q - a, mat, start)

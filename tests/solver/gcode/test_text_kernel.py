@@ -1,4 +1,4 @@
-"""The compiled formatter of the writer (solver/gcode/_splice.c) against format_number and the
+"""The compiled formatter of the writer (solver/gcode/_text.c) against format_number and the
 numpy formatter it replaces."""
 
 from __future__ import annotations
@@ -10,8 +10,9 @@ from hypothesis import strategies as st
 
 from solver.gcode import runs
 from solver.gcode.numbers import format_number
+from solver.gcode.scan import NUMBERS_ONLY
 
-_splice = runs._splice
+_splice = runs._text
 
 
 def test_compiled_formatter_is_built() -> None:
@@ -87,3 +88,48 @@ def test_bad_splices_are_refused() -> None:
         _splice.splice(buf, one, np.ones(2, dtype=np.int64), one, 4 * one, z8, z8)
     with pytest.raises(TypeError, match="int64"):
         _splice.splice(buf, one.astype(np.int32), one, one, 4 * one, z8, z8)
+
+
+plain = st.builds(
+    lambda sign, ip, fp, dot: sign + ip + ("." + fp if dot else ""),
+    st.sampled_from(["", "-", "+"]),
+    st.text("0123456789", max_size=10),
+    st.text("0123456789", max_size=9),
+    st.booleans(),
+).filter(lambda t: any(ch.isdigit() for ch in t))
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["X", "Y", " Z", "\tF", "\nG", "B"]), plain),
+                max_size=20))  # fmt: skip
+def test_parse_numbers_equals_fromstring(words: list[tuple[str, str]]) -> None:
+    assert _splice is not None
+    raw = "".join(a + b for a, b in words).encode()
+    out = np.empty(len(words))
+    count = _splice.parse_numbers(raw, out)
+    digits = max((sum(ch.isdigit() for ch in b) for _, b in words), default=0)
+    # 15 digits always take the exact path, more may (leading zeros) or go to numpy (-2)
+    assert count == len(words) or (digits > 15 and count == -2)
+    ref = np.fromstring(raw.translate(NUMBERS_ONLY) + b" 0", sep=" ")[:-1]
+    if count >= 0:  # bit for bit, the sign of zero included
+        np.testing.assert_array_equal(out.view(np.int64), ref.view(np.int64))
+    got = runs._numbers(raw, 0, len(raw), len(words))  # the reader's call, numpy for -2
+    assert got is not None
+    np.testing.assert_array_equal(got.view(np.int64), ref.view(np.int64))
+
+
+def test_parse_numbers_refuses_what_is_not_a_plain_number() -> None:
+    assert _splice is not None
+    out = np.empty(4)
+    for bad in (b"X1.2.3", b"X-", b"X.", b"X+-5", b"X5-", b"X1 Y."):
+        assert _splice.parse_numbers(bad, out) == -1, bad
+    assert _splice.parse_numbers(b"X12345678901234567", out) == -2  # beyond 2^53: numpy reads it
+    assert _splice.parse_numbers(b"X1." + b"0" * 23, out) == -2  # 23 decimals
+    assert _splice.parse_numbers(b"X1 Y2 Z3", np.empty(2)) == -3  # more than out holds
+    assert _splice.parse_numbers(b"", out) == 0
+    long = b"X" + b"9" * 15 + b"." + b"9"  # 16 digits: above 2^53 / 10 before the last one
+    assert _splice.parse_numbers(long, out) == -2
+    assert _splice.parse_numbers(b"X900719925474098.9", out) == 1  # the largest exact one
+    assert out[0] == float("900719925474098.9")
+    with pytest.raises(TypeError):
+        _splice.parse_numbers(b"X1", np.empty(2, dtype=np.float32))

@@ -1,4 +1,12 @@
-/* Compiled number formatting and splicing of the G-code writer (module solver.gcode._splice).
+/* Compiled number text of the G-code reader and writer (module solver.gcode._text).
+ *
+ * parse_numbers(region, out) -> count: the numbers of `region` (runs of 0-9 . + -, anything
+ * else separates them), as np.fromstring(region.translate(NUMBERS_ONLY), sep=" ") reads them,
+ * into out (float64): -1 when a run is not one plain number ([+-]digits[.digits], a digit at
+ * least), -2 when one has more digits than the exact path holds (the caller then uses numpy),
+ * -3 when out is full before the end of region.
+ * A number of at most 2^53 - 1 in its digits and at most 22 decimals is digits / 10^decimals,
+ * one division of two exact doubles: correctly rounded, the value strtod gives.
  *
  * splice(region, p, q, units, res, flags, letters) -> bytes: `region` with bytes p[j]..q[j]
  * (sorted, relative to the region, p[j] >= q[j-1]) replaced by the number units[j] * 10**-res[j]
@@ -133,15 +141,93 @@ done:
     return out;
 }
 
+static const double POW10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                                 1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+                                 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+
+static int is_num_char(uint8_t ch) { return (ch >= '0' && ch <= '9') || ch == '.' || ch == '+' || ch == '-'; }
+
+/* count (>= 0), -1 not plain numbers, -2 beyond the exact path, -3 out too small */
+static Py_ssize_t parse_region(const uint8_t *s, Py_ssize_t len, double *out, Py_ssize_t cap)
+{
+    Py_ssize_t i = 0, k = 0;
+    while (i < len) {
+        while (i < len && !is_num_char(s[i])) i++;
+        if (i >= len) break;
+        Py_ssize_t end = i;
+        while (end < len && is_num_char(s[end])) end++;
+        int neg = 0;
+        if (s[i] == '+' || s[i] == '-') {
+            neg = s[i] == '-';
+            i++;
+        }
+        uint64_t m = 0;
+        int digits = 0, decimals = 0, big = 0;
+        while (i < end && s[i] >= '0' && s[i] <= '9') {
+            if (m >= 900719925474099ULL) big = 1; /* 2^53 / 10: one more digit may not fit */
+            m = m * 10u + (uint64_t)(s[i] - '0');
+            digits++;
+            i++;
+        }
+        if (i < end && s[i] == '.') {
+            i++;
+            while (i < end && s[i] >= '0' && s[i] <= '9') {
+                if (m >= 900719925474099ULL) big = 1;
+                m = m * 10u + (uint64_t)(s[i] - '0');
+                digits++;
+                decimals++;
+                i++;
+            }
+        }
+        if (i != end || digits == 0) return -1;
+        if (big || decimals > 22) return -2;
+        if (k >= cap) return -3;
+        double v = (double)m / POW10[decimals];
+        out[k++] = neg ? -v : v;
+    }
+    return k;
+}
+
+static PyObject *parse_numbers(PyObject *self, PyObject *args)
+{
+    PyObject *region_o, *out_o;
+    Py_buffer region, out;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OO", &region_o, &out_o)) return NULL;
+    if (PyObject_GetBuffer(region_o, &region, PyBUF_C_CONTIGUOUS) < 0) return NULL;
+    if (PyObject_GetBuffer(out_o, &out, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) {
+        PyBuffer_Release(&region);
+        return NULL;
+    }
+    const char *f = out.format ? out.format : "B";
+    if (f[0] == '<' || f[0] == '=' || f[0] == '@') f++;
+    if (out.ndim != 1 || out.itemsize != 8 || strcmp(f, "d") != 0) {
+        PyBuffer_Release(&region);
+        PyBuffer_Release(&out);
+        PyErr_SetString(PyExc_TypeError, "out: expected a contiguous 1-D float64 array");
+        return NULL;
+    }
+    Py_ssize_t k;
+    Py_BEGIN_ALLOW_THREADS
+    k = parse_region((const uint8_t *)region.buf, region.len, (double *)out.buf, out.shape[0]);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&region);
+    PyBuffer_Release(&out);
+    return PyLong_FromSsize_t(k);
+}
+
 static PyMethodDef splice_methods[] = {
+    {"parse_numbers", parse_numbers, METH_VARARGS,
+     "parse_numbers(region, out) -> count (-1 not plain numbers, -2 beyond the exact path, "
+     "-3 out full)."},
     {"splice", splice, METH_VARARGS,
      "splice(region, p, q, units, res, flags, letters) -> bytes (GIL released)."},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef splice_module = {
-    PyModuleDef_HEAD_INIT, "_splice", "Compiled number formatting of the G-code writer.", -1,
+    PyModuleDef_HEAD_INIT, "_text", "Compiled number text of the G-code reader and writer.", -1,
     splice_methods, NULL, NULL, NULL, NULL,
 };
 
-PyMODINIT_FUNC PyInit__splice(void) { return PyModule_Create(&splice_module); }
+PyMODINIT_FUNC PyInit__text(void) { return PyModule_Create(&splice_module); }
