@@ -245,7 +245,8 @@ def test_console_entry_point() -> None:
         text=True,
         check=False,
     )
-    assert done.returncode == 0 and done.stdout.strip() == f"vecomp {__version__}"
+    assert done.returncode == 0
+    assert done.stdout.strip() == f"vecomp {__version__} (kinematics: compiled)"
     done = subprocess.run(
         [sys.executable, "-m", "solver.cli", "compensate"],
         capture_output=True,
