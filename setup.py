@@ -13,7 +13,6 @@ setup(
             ["solver/_chain.c"],
             extra_compile_args=["-O2", "-ffp-contract=off", "-std=c99"],
         ),
-        Extension("solver.lp._banded", ["solver/lp/_banded.c"], extra_compile_args=["-O2"]),
         Extension("solver.lp._basic", ["solver/lp/_basic.c"], extra_compile_args=["-O2"]),
         Extension("solver.gcode._text", ["solver/gcode/_text.c"], extra_compile_args=["-O2"]),
     ]
