@@ -41,10 +41,10 @@ import numpy as np
 
 from solver.threads import thread_map
 
-try:  # the compiled per-point enumeration (solver/lp/_basic.c); numpy's below else
-    from solver.lp import _basic  # type: ignore[attr-defined]
+try:  # the compiled per-point enumeration and SVD (solver/lp/_basic.c, _svd.c); numpy else
+    from solver.lp import _basic, _svd  # type: ignore[attr-defined]
 except ImportError:  # pragma: no cover - only in an unbuilt source tree
-    _basic = None
+    _basic = _svd = None
 
 # sigma_min / sigma_max lower bound above which full row rank is certified without an SVD.
 # Well above rank_tol (1e-9) so that rounding in det(M M^T) cannot certify a singular point.
@@ -684,7 +684,8 @@ def _factor_chunk(
     ysc = np.ones((U_, m))
     chosen = np.zeros(U_, dtype=bool)
     if U_:
-        U, s, _ = np.linalg.svd(M[rest], full_matrices=False)  # (R, m, k), (R, k), (R, k, n)
+        U, s = small_svd(M[rest])  # (R, m, k), (R, k)
+        assert U is not None
         smax = s[:, :1]
         rk = np.sum(s > np.maximum(rank_tol * smax, sigma_floor), axis=1) * (smax[:, 0] > 0)
         rank[rest] = rk
@@ -719,6 +720,25 @@ def _factor_chunk(
     return rank, certified, T, ysc, chosen
 
 
+def small_svd(M: np.ndarray, compute_uv: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
+    """Thin SVD of stacks M (G, m, n): U (G, m, k) (None without compute_uv) and the singular
+    values s (G, k) in descending order, k = min(m, n). The compiled one-sided Jacobi kernel
+    for m, n <= 8 (several times faster than LAPACK per small matrix, small singular values to
+    high relative accuracy), else numpy; singular vectors may differ in sign, and U's columns
+    for zero singular values are zero in the kernel."""
+    G, m, n = M.shape
+    if _svd is None or not (1 <= m <= 8 and 1 <= n <= 8):
+        if not compute_uv:
+            return None, np.linalg.svd(M, compute_uv=False)
+        U, s, _ = np.linalg.svd(M, full_matrices=False)
+        return U, s
+    k = min(m, n)
+    s = np.empty((G, k))
+    U = np.empty((G, m, k)) if compute_uv else None
+    _svd.svd(np.ascontiguousarray(M, dtype=float), U, s)
+    return U, s
+
+
 def _gram_det(M: np.ndarray) -> np.ndarray:
     """det(M M^T) (G,) of stacks M (G, m, n), m <= n."""
     return np.linalg.det(np.einsum("gin,gjn->gij", M, M))
@@ -745,7 +765,7 @@ def _row_subsets(M: np.ndarray, r: int, floor: np.ndarray) -> tuple[np.ndarray, 
         Mk = np.take_along_axis(M[g], rows_k[:, :, None], axis=1)
         subsets = np.array(list(itertools.combinations(range(k), r)), dtype=np.intp)
         smin = np.stack(
-            [np.linalg.svd(Mk[:, sub, :], compute_uv=False)[:, -1] for sub in subsets], axis=1
+            [small_svd(Mk[:, sub, :], compute_uv=False)[1][:, -1] for sub in subsets], axis=1
         )  # (Gk, ns)
         best = np.argmax(smin, axis=1)
         ok[g] = smin[np.arange(len(g)), best] > floor[g]
