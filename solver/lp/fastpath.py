@@ -730,8 +730,8 @@ def small_svd(M: np.ndarray, compute_uv: bool = True) -> tuple[np.ndarray | None
     if _svd is None or not (1 <= m <= 8 and 1 <= n <= 8):
         if not compute_uv:
             return None, np.linalg.svd(M, compute_uv=False)
-        U, s, _ = np.linalg.svd(M, full_matrices=False)
-        return U, s
+        U_np, s_np, _ = np.linalg.svd(M, full_matrices=False)
+        return U_np, s_np
     k = min(m, n)
     s = np.empty((G, k))
     U = np.empty((G, m, k)) if compute_uv else None
