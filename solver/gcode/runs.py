@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from solver.gcode.scan import AXIS_ORDER, C_AXIS, C_F, C_G, C_LF, NUMBERS_ONLY, TextScan
+from solver.threads import thread_map
 
 try:  # the compiled number reader and formatter (solver/gcode/_text.c); numpy's else
     from solver.gcode import _text  # type: ignore[attr-defined]
@@ -228,7 +229,7 @@ def _too_many_decimals(buf: np.ndarray, wd: _Words, res: np.ndarray) -> bool:
 def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
     """Write a run's corrections with numpy; False when the line path must do it (numbers with
     more decimals than the resolution, or a start that is off the resolution grid). Done in
-    chunks of lines; `before` carries the previous line's words across chunks."""
+    chunks of lines, each starting from the previous line's written values."""
     info = b.run
     assert info is not None
     d = w.d
@@ -257,48 +258,60 @@ def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
     i0 = b.index
     bounds = [*range(0, k, _CHUNK_LINES), k]
     tb = scan.token_index(scan.starts[[i0 + r for r in bounds]].tolist())
-    parts: list[bytes] = []
-    lines = words = 0
     letters = np.array([ord(a) for a in d.axes], dtype=np.uint8)
-    last_row = np.zeros(n)
-    for c in range(len(bounds) - 1):
+
+    def written(r0: int, r1: int) -> np.ndarray:
+        """The values rows r0..r1 of the run get written (G91: the totals from t0), (r, n)."""
+        x = d.positions[b.first + r0:b.first + r1]
+        cc = corr[r0:r1]
+        if b.incremental:
+            out: np.ndarray = np.round(((x + cc) / scale - t0) / unit) * unit
+        else:
+            out = np.round(((x + cc - off) / scale) / unit) * unit
+        return out
+
+    # Each chunk's previous row, from the same element-wise formula as inside the chunk: the
+    # chunks are then independent and go to the thread pool (the formatter releases the GIL);
+    # the same chunks whatever the thread count, put together in order.
+    firsts = [before] + [written(r - 1, r)[0] for r in bounds[1:-1]]
+
+    def one(c: int) -> tuple[bytes, int, int] | None:
         r0, r1 = bounds[c], bounds[c + 1]
         wd = _axis_words(scan, tb[c], tb[c + 1], r0, col_of)
         if _too_many_decimals(scan.buf, wd, res):
-            return False
-        x = d.positions[b.first + r0:b.first + r1]
-        cc = corr[r0:r1]
+            return None
         present = info.present[r0:r1]
-        v = x if info.values is None else info.values[r0:r1]
+        v = d.positions[b.first + r0:b.first + r1] if info.values is None else info.values[r0:r1]
+        rows = written(r0, r1)
+        prev_rows = np.vstack([firsts[c][None, :], rows[:-1]])
         if b.incremental:
-            total = np.round(((x + cc) / scale - t0) / unit) * unit
-            prev_total = np.vstack([before[None, :], total[:-1]])
-            units = np.round((total - prev_total) / unit)
+            units = np.round((rows - prev_rows) / unit)
             new = units * unit
             changed = present & (np.abs(new - v) >= 0.5 * unit)
             inserted = ~present & (np.abs(new) >= 0.5 * unit)
-            before = total[-1]
-            last_row = total[-1]
         else:
-            units = np.round(((x + cc - off) / scale) / unit)
-            new = units * unit
-            prev_new = np.vstack([before[None, :], new[:-1]])
+            units = np.round(rows / unit)
+            new = rows
             changed = present & (np.abs(new - v) >= 0.5 * unit)
-            inserted = ~present & (np.abs(new - prev_new) >= 0.5 * unit)
-            before = new[-1]
-            last_row = new[-1]
+            inserted = ~present & (np.abs(new - prev_rows) >= 0.5 * unit)
         touched = changed | inserted
         a = int(scan.starts[i0 + r0])
         z = int(scan.starts[i0 + r1])
         if not touched.any():
-            parts.append(scan.raw[a:z])
-            continue
+            return scan.raw[a:z], 0, 0
         if not (np.abs(units[touched]) < _MAX_UNITS).all():
-            return False
-        parts.append(_chunk_text(scan, i0, r0, a, z, wd, changed, inserted,
-                                 units.astype(np.int64), res, letters))
-        lines += int(np.count_nonzero(touched.any(axis=1)))
-        words += int(np.count_nonzero(inserted))
+            return None
+        text = _chunk_text(scan, i0, r0, a, z, wd, changed, inserted, units.astype(np.int64),
+                           res, letters)  # fmt: skip
+        return text, int(np.count_nonzero(touched.any(axis=1))), int(np.count_nonzero(inserted))
+
+    done = thread_map(one, range(len(bounds) - 1))
+    if any(r is None for r in done):
+        return False
+    parts = [r[0] for r in done if r is not None]
+    lines = sum(r[1] for r in done if r is not None)
+    words = sum(r[2] for r in done if r is not None)
+    last_row = written(k - 1, k)[0]
     if b.incremental:
         final_applied = (t0 + last_row) * scale - d.positions[b.first + k - 1]
     else:
