@@ -296,7 +296,106 @@ done:
     return result;
 }
 
+/* best_basic_rows(A, b, sel, rows, S, w, basis, signs, y, det_ratio): the same for the points
+   sel of a path, each point's system gathered here: M = (S A_p / w)[rows], c = (S b_p)[rows]
+   (the operations and order of numpy's (S[rows] * A[sel][:, rows]) / w), its previous basis
+   and signs read from and written back to basis[p, :r], signs[p, :r], and its y to y[p]. */
+static PyObject *best_basic_rows(PyObject *self, PyObject *args)
+{
+    PyObject *o[9];
+    double det_ratio;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOd", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6],
+                          &o[7], &o[8], &det_ratio))
+        return NULL;
+    static const char *names[9] = {"A", "b", "sel", "rows", "S", "w", "basis", "signs", "y"};
+    static const char kinds[9] = {'f', 'f', 'i', 'i', 'f', 'f', 'b', 'b', 'f'};
+    static const int sizes[9] = {8, 8, 8, 8, 8, 8, 1, 1, 8};
+    static const int ndims[9] = {3, 2, 1, 1, 1, 1, 2, 2, 2};
+    Py_buffer v[9];
+    int got = 0;
+    PyObject *result = NULL;
+    for (; got < 9; got++)
+        if (check(o[got], &v[got], names[got], kinds[got], sizes[got], ndims[got], got >= 6) < 0)
+            goto done;
+    Py_ssize_t N = v[0].shape[0], m = v[0].shape[1], n = v[0].shape[2];
+    Py_ssize_t G = v[2].shape[0], r = v[3].shape[0];
+    if (r > n || n > N_MAX || r > R_MAX || r < 1 || v[1].shape[0] != N || v[1].shape[1] != m ||
+        v[4].shape[0] != m || v[5].shape[0] != n) {
+        PyErr_SetString(PyExc_ValueError, "A (N, m, n), b (N, m), S (m,), w (n,), 1 <= r <= n <= 8");
+        goto done;
+    }
+    for (int i = 6; i < 9; i++)
+        if (v[i].shape[0] != N || v[i].shape[1] != n) {
+            PyErr_Format(PyExc_ValueError, "%s: expected shape (N, n)", names[i]);
+            goto done;
+        }
+    {
+        const int64_t *sel = v[2].buf, *rows = v[3].buf;
+        for (Py_ssize_t g = 0; g < G; g++)
+            if (sel[g] < 0 || sel[g] >= N) {
+                PyErr_SetString(PyExc_ValueError, "sel: point index out of range");
+                goto done;
+            }
+        for (Py_ssize_t i = 0; i < r; i++)
+            if (rows[i] < 0 || rows[i] >= m) {
+                PyErr_SetString(PyExc_ValueError, "rows: row index out of range");
+                goto done;
+            }
+        int64_t combos[70 * R_MAX];
+        int nb = 0, idx[R_MAX];
+        for (int i = 0; i < r; i++) idx[i] = i;
+        for (;;) {
+            if (nb >= 70) {
+                PyErr_SetString(PyExc_ValueError, "more than 70 bases per point");
+                goto done;
+            }
+            for (int i = 0; i < r; i++) combos[nb * r + i] = idx[i];
+            nb++;
+            int i = (int)r - 1;
+            while (i >= 0 && idx[i] == (int)(n - r) + i) i--;
+            if (i < 0) break;
+            idx[i]++;
+            for (int j = i + 1; j < r; j++) idx[j] = idx[j - 1] + 1;
+        }
+        const double *A = v[0].buf, *b = v[1].buf, *S = v[4].buf, *w = v[5].buf;
+        int8_t *basis = v[6].buf, *signs = v[7].buf;
+        double *y = v[8].buf;
+        double dets[70], xs[70 * R_MAX];
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t g = 0; g < G; g++) {
+            int64_t p = sel[g];
+            double M[R_MAX * N_MAX], c[R_MAX];
+            int64_t cols_in[R_MAX], cols_out[R_MAX];
+            int8_t signs_in[R_MAX], signs_out[R_MAX];
+            for (Py_ssize_t i = 0; i < r; i++) {
+                double Si = S[rows[i]];
+                const double *Ai = A + (p * m + rows[i]) * n;
+                for (Py_ssize_t j = 0; j < n; j++) M[i * n + j] = (Si * Ai[j]) / w[j];
+                c[i] = Si * b[p * m + rows[i]];
+                cols_in[i] = basis[p * n + i];
+                signs_in[i] = signs[p * n + i];
+            }
+            point((int)r, (int)n, M, c, cols_in, signs_in, y + p * n, cols_out, signs_out,
+                  det_ratio, combos, nb, dets, xs);
+            for (Py_ssize_t i = 0; i < r; i++) {
+                basis[p * n + i] = (int8_t)cols_out[i];
+                signs[p * n + i] = signs_out[i];
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);
+    return result;
+}
+
 static PyMethodDef basic_methods[] = {
+    {"best_basic_rows", best_basic_rows, METH_VARARGS,
+     "best_basic_rows(A, b, sel, rows, S, w, basis, signs, y, det_ratio): best_basic for the "
+     "points sel, their systems gathered from A, b (GIL released)."},
     {"best_basic", best_basic, METH_VARARGS,
      "best_basic(M, c, cols, signs, y, cols_out, signs_out, det_ratio): per-point least-1-norm "
      "basic solutions (GIL released)."},

@@ -597,8 +597,21 @@ def solve_factored(
             grp = np.flatnonzero(sp_want & (rk == r))
             jobs += [(grp[s : s + CHUNK], r, False) for s in range(0, grp.size, CHUNK)]
 
+    # the compiled kernel gathers a certified point's system itself (no (G, r, n) copies)
+    gather = (
+        _basic is not None and n <= 8 and A.dtype == np.float64 and A.flags.c_contiguous
+        and fac.basis.flags.c_contiguous and fac.signs.flags.c_contiguous
+    )  # fmt: skip
+    b_c = np.ascontiguousarray(b, dtype=float) if gather else b
+
     def one(job: tuple[np.ndarray, np.ndarray | int, bool]) -> None:
         sel, rows, certified = job
+        if certified and gather:
+            assert isinstance(rows, np.ndarray) and _basic is not None
+            _basic.best_basic_rows(A, b_c, sel.astype(np.int64, copy=False),
+                                   rows.astype(np.int64, copy=False), S, w, fac.basis,
+                                   fac.signs, y, BASIS_DET_RATIO)  # fmt: skip
+            return
         if certified:  # E_k = (S A_k)[rows]: the y-system is M = S A / w on those rows
             assert isinstance(rows, np.ndarray)
             M = (S[rows][None, :, None] * A[sel][:, rows]) / w[None, None, :]

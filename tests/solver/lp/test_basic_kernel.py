@@ -92,3 +92,43 @@ def test_bad_arrays_are_refused() -> None:
                              np.zeros((2, 4), dtype=np.int8), np.empty((2, 3)),
                              np.empty((2, 4), dtype=np.int64), np.empty((2, 4), dtype=np.int8),
                              1e-12)  # fmt: skip
+
+
+GATHER_CASES = [(6, 5, [0, 2, 4]), (3, 5, [0, 1, 2]), (6, 5, [1, 3, 4, 5])]
+
+
+@pytest.mark.parametrize(("m", "n", "rows"), GATHER_CASES)
+def test_gathering_entry_point_equals_gathered_arrays(m: int, n: int, rows: list[int]) -> None:
+    """best_basic_rows reads each point's system from the path's arrays: the same y, bases and
+    signs as best_basic_from on the system numpy gathers, written to the points' rows only."""
+    assert fp._basic is not None
+    rng = np.random.default_rng(len(rows) + m)
+    N = 400
+    A = rng.normal(size=(N, m, n))
+    b = rng.normal(size=(N, m))
+    S = rng.uniform(0.5, 2.0, size=m)
+    w = rng.uniform(0.5, 3.0, size=n)
+    sel = np.sort(rng.choice(N, 250, replace=False))
+    r = np.array(rows)
+    basis = np.full((N, n), -1, dtype=np.int8)
+    signs = np.zeros((N, n), dtype=np.int8)
+    basis[sel[:100], : r.size] = np.arange(r.size)  # some points with a (maybe stale) basis
+    signs[sel[:100], : r.size] = 1
+    y = np.full((N, n), np.nan)
+    want_b, want_s = basis.copy(), signs.copy()
+    M = (S[r][None, :, None] * A[sel][:, r]) / w[None, None, :]
+    c = S[r][None, :] * b[sel][:, r]
+    ys, cols, sg = fp.best_basic_from(M, c, basis[sel, : r.size].astype(np.intp),
+                                      signs[sel, : r.size])  # fmt: skip
+    want_b[sel, : r.size] = cols
+    want_s[sel, : r.size] = sg
+    fp._basic.best_basic_rows(A, b, sel.astype(np.int64), r.astype(np.int64), S, w, basis, signs,
+                              y, fp.BASIS_DET_RATIO)  # fmt: skip
+    np.testing.assert_array_equal(y[sel], ys)
+    others = np.setdiff1d(np.arange(N), sel)
+    assert np.isnan(y[others]).all()  # only the points asked for are written
+    np.testing.assert_array_equal(basis, want_b)
+    np.testing.assert_array_equal(signs, want_s)
+    with pytest.raises(ValueError, match="sel"):
+        fp._basic.best_basic_rows(A, b, np.array([N], dtype=np.int64), r.astype(np.int64), S, w,
+                                  basis, signs, y, fp.BASIS_DET_RATIO)  # fmt: skip
