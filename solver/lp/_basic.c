@@ -22,6 +22,7 @@
 
 #define R_MAX 8
 #define N_MAX 8
+#define MAX_BASES 70 /* C(8, 4): the most bases of a point with n <= N_MAX */
 
 /* B: r x r, row-major (B[i * r + j]); returns det, x (inf where det == 0) */
 static double solve_small(int r, const double *B, const double *rhs, double *x)
@@ -202,6 +203,23 @@ static void point(int r, int n, const double *M, const double *c, const int64_t 
     }
 }
 
+/* all r-subsets of 0..n-1 in lexicographic order (itertools.combinations), into combos
+   (nb x r); their number nb (at most C(8, 4) = 70 = MAX_BASES for n <= 8) */
+static int make_combos(int r, int n, int64_t *combos)
+{
+    int nb = 0, idx[R_MAX];
+    for (int i = 0; i < r; i++) idx[i] = i;
+    for (;;) {
+        for (int i = 0; i < r; i++) combos[nb * r + i] = idx[i];
+        nb++;
+        int i = r - 1;
+        while (i >= 0 && idx[i] == n - r + i) i--;
+        if (i < 0) return nb;
+        idx[i]++;
+        for (int j = i + 1; j < r; j++) idx[j] = idx[j - 1] + 1;
+    }
+}
+
 static int check(PyObject *obj, Py_buffer *v, const char *name, char kind, int size, int ndim,
                  int writable)
 {
@@ -258,23 +276,8 @@ static PyObject *best_basic(PyObject *self, PyObject *args)
         result = Py_None;
         goto done;
     }
-    /* all r-subsets of 0..n-1 in lexicographic order (itertools.combinations) */
-    int64_t combos[70 * R_MAX];
-    int nb = 0, idx[R_MAX];
-    for (int i = 0; i < r; i++) idx[i] = i;
-    for (;;) {
-        if (nb >= 70) {
-            PyErr_SetString(PyExc_ValueError, "more than 70 bases per point");
-            goto done;
-        }
-        for (int i = 0; i < r; i++) combos[nb * r + i] = idx[i];
-        nb++;
-        int i = (int)r - 1;
-        while (i >= 0 && idx[i] == (int)(n - r) + i) i--;
-        if (i < 0) break;
-        idx[i]++;
-        for (int j = i + 1; j < r; j++) idx[j] = idx[j - 1] + 1;
-    }
+    int64_t combos[MAX_BASES * R_MAX];
+    int nb = make_combos((int)r, (int)n, combos);
     {
         const double *M = v[0].buf, *c = v[1].buf;
         const int64_t *cols = v[2].buf;
@@ -282,7 +285,7 @@ static PyObject *best_basic(PyObject *self, PyObject *args)
         double *y = v[4].buf;
         int64_t *cols_out = v[5].buf;
         int8_t *signs_out = v[6].buf;
-        double dets[70], xs[70 * R_MAX];
+        double dets[MAX_BASES], xs[MAX_BASES * R_MAX];
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t g = 0; g < G; g++)
             point((int)r, (int)n, M + g * r * n, c + g * r, cols + g * r, signs + g * r,
@@ -342,26 +345,12 @@ static PyObject *best_basic_rows(PyObject *self, PyObject *args)
                 PyErr_SetString(PyExc_ValueError, "rows: row index out of range");
                 goto done;
             }
-        int64_t combos[70 * R_MAX];
-        int nb = 0, idx[R_MAX];
-        for (int i = 0; i < r; i++) idx[i] = i;
-        for (;;) {
-            if (nb >= 70) {
-                PyErr_SetString(PyExc_ValueError, "more than 70 bases per point");
-                goto done;
-            }
-            for (int i = 0; i < r; i++) combos[nb * r + i] = idx[i];
-            nb++;
-            int i = (int)r - 1;
-            while (i >= 0 && idx[i] == (int)(n - r) + i) i--;
-            if (i < 0) break;
-            idx[i]++;
-            for (int j = i + 1; j < r; j++) idx[j] = idx[j - 1] + 1;
-        }
+        int64_t combos[MAX_BASES * R_MAX];
+        int nb = make_combos((int)r, (int)n, combos);
         const double *A = v[0].buf, *b = v[1].buf, *S = v[4].buf, *w = v[5].buf;
         int8_t *basis = v[6].buf, *signs = v[7].buf;
         double *y = v[8].buf;
-        double dets[70], xs[70 * R_MAX];
+        double dets[MAX_BASES], xs[MAX_BASES * R_MAX];
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t g = 0; g < G; g++) {
             int64_t p = sel[g];
