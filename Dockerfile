@@ -25,8 +25,8 @@ ENV DEBIAN_FRONTEND=noninteractive \
     PYTHONDONTWRITEBYTECODE=1
 
 # python3 + venv from apt only if the base lacks them (the debootstrap base and python:*-slim have
-# them); a C compiler and the Python headers for the compiled kinematics kernel (solver/_chain.c),
-# in this stage only.
+# them); a C compiler and the Python headers for the compiled kernels (setup.py), in this stage
+# only.
 RUN set -eu; \
     pkgs=""; \
     python3 -c 'import sys, venv, ensurepip; assert sys.version_info >= (3, 11)' 2>/dev/null \
@@ -55,7 +55,7 @@ RUN set -eu; \
     python3 -c 'import tomllib; print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["dependencies"]))' > /tmp/requirements.txt; \
     /opt/venv/bin/pip install --only-binary=:all: -r /tmp/requirements.txt
 
-# Then the project itself (Python and one C extension; its build backend is fetched as wheels).
+# Then the project itself (Python and four C extensions; its build backend is fetched as wheels).
 # pip is removed from the venv afterwards: the final image installs nothing.
 COPY README.md setup.py ./
 COPY solver ./solver
@@ -67,7 +67,7 @@ RUN set -eu; \
     /opt/venv/bin/pip check; \
     /opt/venv/bin/python -m pip uninstall -y -q pip; \
     /opt/venv/bin/vecomp --version; \
-    cd /tmp && /opt/venv/bin/python -c 'import solver._chain, solver.gcode._text, service'
+    cd /tmp && /opt/venv/bin/python -c 'import sys, service, solver.kernels as k; sys.exit(", ".join(k.missing()) or None)'
 
 # --------------------------------------------------------------------------- final
 FROM ${BASE_IMAGE} AS final

@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from solver import __version__, chain_program
+from solver import __version__, kernels
 
 BAD_INPUT = 2
 PROGRESS_MIN_LINES = 2000  # show the progress bar (auto mode) from this many program lines
@@ -262,10 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vecomp", description="Optimized volumetric error compensation of five-axis G-code."
     )
-    kernels = "compiled" if chain_program.COMPILED else "numpy (the compiled kernel is not built)"
-    parser.add_argument(
-        "--version", action="version", version=f"vecomp {__version__} (kinematics: {kernels})"
-    )
+    version = f"vecomp {__version__} (kernels: {kernels.describe()})"
+    parser.add_argument("--version", action="version", version=version)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     c = sub.add_parser("compensate", help="compensate a G-code program")

@@ -246,7 +246,7 @@ def test_console_entry_point() -> None:
         check=False,
     )
     assert done.returncode == 0
-    assert done.stdout.strip() == f"vecomp {__version__} (kinematics: compiled)"
+    assert done.stdout.strip() == f"vecomp {__version__} (kernels: compiled)"
     done = subprocess.run(
         [sys.executable, "-m", "solver.cli", "compensate"],
         capture_output=True,
