@@ -21,6 +21,7 @@ from solver.errors import OptionsError
 from solver.gcode import KIND_HOLE, ReadOptions, make_provenance, read_program
 from solver.gcode.program import ARC_MODES
 from solver.kinematics import Kinematics
+from solver.lp import remote
 from solver.lp.problem import IDLE_POLICIES
 from solver.machine import Machine, machine_from_dict
 from solver.memory import release_free_memory
@@ -295,6 +296,9 @@ def compensate_program(
         max_segment=options.max_segment,
     )
     settings = _settings(machine, options)
+    if strategy == "optimized":
+        # lines bound the points from above; the workers' start overlaps the reading
+        remote.start_for(program.count("\n") + 1)
     prog = read_program(program, machine.axis_names, read_options)
     if progress:
         progress(0.1)
@@ -350,8 +354,7 @@ def _positions(machine: Machine, positions: Any) -> Array:
     n = len(machine.axis_names)
     if arr.ndim != 2 or arr.shape[1] != n:
         raise OptionsError(
-            f"positions must have shape (N, {n}) with columns {machine.axis_names}, "
-            f"got {arr.shape}"
+            f"positions must have shape (N, {n}) with columns {machine.axis_names}, got {arr.shape}"
         )
     if not np.all(np.isfinite(arr)):
         bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])

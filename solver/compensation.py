@@ -17,6 +17,7 @@ import numpy as np
 from solver import lp
 from solver.errors import OptionsError
 from solver.kinematics import Kinematics
+from solver.lp import remote
 from solver.machine import Machine
 from solver.memory import release_free_memory
 from solver.relevance import Process, feature_frames, to_feature_frame
@@ -203,9 +204,7 @@ class FeatureFrames:
         return out
 
 
-def _frames(
-    k: Kinematics, q: Array, processes: Sequence[Process], index: Array
-) -> FeatureFrames:
+def _frames(k: Kinematics, q: Array, processes: Sequence[Process], index: Array) -> FeatureFrames:
     """Feature frames of each point's process (nominal poses only where a frame needs them)."""
     special = [i for i, p in enumerate(processes) if p.cone_axis is not None or p.feed_frame]
     idx = np.flatnonzero(np.isin(index, special)) if special else np.zeros(0, dtype=np.intp)
@@ -295,6 +294,8 @@ def compensate_points(
     commands = np.asarray(commands, dtype=float)
     q0 = k.to_internal(commands)
     n_pts = q0.shape[0]
+    if strategy == "optimized":
+        remote.start_for(n_pts)
     index = np.asarray(index, dtype=np.int64)
     R = _frames(k, q0, processes, index)
     scale, tol = _row_weights(settings)

@@ -223,4 +223,3 @@ def make_test_piece(machine: Machine) -> PieceProgram:
     w.add("M30")
     w.add("%")
     return PieceProgram("\n".join(w.lines) + "\n", features)
-

@@ -25,7 +25,7 @@ from collections.abc import Callable
 import numpy as np
 
 from solver.errors import OptionsError, SolverError
-from solver.lp import direction
+from solver.lp import direction, remote
 from solver.lp.backends import BACKENDS
 from solver.lp.fastpath import Factorization, factorize, free_residual, solve_factored
 from solver.lp.problem import (
@@ -396,11 +396,13 @@ def _repair(
         retry: list[int] = []
         windows = [(0, N)] if whole else _windows(pending, half, N, run_start, run_end)
         # The windows of a round neither overlap nor touch, so each reads only frozen values
-        # that no other window of the round writes: they are solved side by side (Clarabel and
-        # HiGHS release the GIL) and applied in order, with the same result as one by one.
-        results = _map_windows(
-            lambda ab: _solve_window(data, delta, backend, ab[0], ab[1]), windows, threads
-        )
+        # that no other window of the round writes: they are solved side by side (on threads,
+        # and in the worker processes of `remote` when they are running) and applied in
+        # order, with the same result as one by one.
+        results = remote.map_windows(
+            lambda ab: _solve_window(data, delta, backend, ab[0], ab[1]),
+            windows, threads, data, delta, backend, _map_windows,
+        )  # fmt: skip
         for (a, b), r in zip(windows, results, strict=True):
             full = a == 0 and b == N
             in_window = pending[(pending >= a - 1) & (pending < b)]

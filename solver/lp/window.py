@@ -59,7 +59,7 @@ class PathData:
     w: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
-    E: ReducedRows
+    E: ReducedRows | np.ndarray
     target: np.ndarray | ReducedRHS
     rank: np.ndarray
     rules: StepRules
