@@ -72,6 +72,65 @@ def _peak_rss_self() -> int:
     return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
 
 
+# The core's repair workers (solver.lp.remote) are child processes: their memory and CPU are
+# the run's too. Peaks are added (an upper bound: they need not coincide).
+def _children(pid: int) -> list[int]:
+    """The direct children of process pid (Linux /proc)."""
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        pass
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(stat.parent.name))
+        except (OSError, ValueError, IndexError):
+            continue
+    return out
+
+
+def _vm_hwm(pid: int) -> int:
+    """Peak resident memory (VmHWM) of process pid, bytes; 0 when it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0
+
+
+def _cpu_of(pid: int) -> float:
+    """CPU time (user + system) process pid has used itself, s; 0 when it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class _Children:
+    """Peaks and CPU of a process's children, sampled while it runs (they may exit before
+    it does)."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.peak: dict[int, int] = {}
+        self.cpu: dict[int, float] = {}
+
+    def sample(self) -> None:
+        for c in _children(self.pid):
+            self.peak[c] = max(self.peak.get(c, 0), _vm_hwm(c))
+            self.cpu[c] = max(self.cpu.get(c, 0.0), _cpu_of(c))
+
+    def peak_bytes(self) -> int:
+        return sum(self.peak.values())
+
+    def cpu_seconds(self) -> float:
+        return sum(self.cpu.values())
+
+
 def _worker_inprocess(program: Path, output: Path, include_points: bool) -> dict[str, Any]:
     """One end-to-end in-process run, timed per phase."""
     t_import = time.perf_counter()
@@ -111,16 +170,20 @@ def _worker_inprocess(program: Path, output: Path, include_points: bool) -> dict
     phases["write_file"] = t3 - t2
     total = t3 - t0
     phases["other"] = total - sum(phases.values())
+    workers = _Children(os.getpid())
+    workers.sample()
     return {
         "seconds": total,
-        "cpu_seconds": time.process_time() - c0,
+        "cpu_seconds": time.process_time() - c0 + workers.cpu_seconds(),
         "phases": phases,
         "import_seconds": import_s,
         "points": result.summary.points,
         "iterations": result.summary.iterations,
         "flags": dict(result.summary.flags),
         "records": len(result.points),
-        "peak_rss": _peak_rss_self(),
+        "peak_rss": _peak_rss_self() + workers.peak_bytes(),
+        "worker_peak_rss": workers.peak_bytes(),
+        "worker_cpu_seconds": workers.cpu_seconds(),
     }
 
 
@@ -287,14 +350,17 @@ def _env() -> dict[str, str]:
 
 def _wait4(proc: subprocess.Popen[bytes], timeout: float) -> tuple[int, int, bool, float]:
     """Wait for proc (killing it after timeout); returns (status, peak RSS bytes, timed out,
-    CPU seconds of the child)."""
+    CPU seconds of the child). The peak adds those of its children (the core's workers),
+    sampled while it runs; their CPU is in wait4's (they are waited for before it exits)."""
     deadline = time.monotonic() + timeout
+    kids = _Children(proc.pid)
     while True:
         pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
         if pid:
             proc.returncode = os.waitstatus_to_exitcode(status)
             cpu = usage.ru_utime + usage.ru_stime
-            return proc.returncode, int(usage.ru_maxrss) * 1024, False, cpu
+            return proc.returncode, int(usage.ru_maxrss) * 1024 + kids.peak_bytes(), False, cpu
+        kids.sample()
         if time.monotonic() > deadline:
             os.killpg(proc.pid, signal.SIGKILL)
             _, status, usage = os.wait4(proc.pid, 0)
@@ -373,18 +439,16 @@ class Server:
                 time.sleep(0.1)
 
     def cpu_seconds(self) -> float:
-        """CPU time (user + system) the server process has used so far."""
-        fields = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        """CPU time (user + system) the server process and its children (the core's workers)
+        have used so far."""
+        return _cpu_of(self.proc.pid) + sum(_cpu_of(c) for c in _children(self.proc.pid))
 
     def peak_rss(self) -> int | None:
-        try:
-            for line in Path(f"/proc/{self.proc.pid}/status").read_text().splitlines():
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) * 1024
-        except OSError:
+        """The server's peak resident memory plus its children's (the core's workers)."""
+        own = _vm_hwm(self.proc.pid)
+        if not own:
             return None
-        return None
+        return own + sum(_vm_hwm(c) for c in _children(self.proc.pid))
 
     def stop(self) -> None:
         if self.proc.poll() is None:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
 from fastapi import FastAPI
 
 from service import openapi, problems
@@ -10,6 +13,18 @@ from service.routes import analysis, catalog, compensate, meta, report
 from service.schemas import Options
 from service.settings import Settings, get_settings
 from solver import __version__
+from solver.lp import remote
+
+
+@asynccontextmanager
+async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
+    # the repair's worker processes (VECOMP_LP_PROCESSES) start with the server, so that no
+    # request waits for their imports; they are closed when it stops
+    remote.start()
+    try:
+        yield
+    finally:
+        remote.stop()
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -21,6 +36,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         description=openapi.DESCRIPTION,
         separate_input_output_schemas=False,
+        lifespan=_lifespan,
     )
     app.state.settings = settings
     problems.install(app)

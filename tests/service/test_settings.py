@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import pydantic
 import pytest
+from fastapi.testclient import TestClient
 
 from service.main import create_app
 from service.settings import Settings
+from solver.errors import OptionsError
+from tests.service.conftest import make_settings
 
 
 def test_defaults(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -41,3 +44,24 @@ def test_invalid_settings_fail_at_startup(monkeypatch: pytest.MonkeyPatch) -> No
         create_app(Settings(default_options={"arcs": "sometimes"}))
     with pytest.raises(pydantic.ValidationError):
         create_app(Settings(default_options={"no_such_option": 1}))
+
+
+def test_repair_workers_start_and_stop_with_the_server(monkeypatch: pytest.MonkeyPatch) -> None:
+    from solver.lp import remote
+
+    remote.stop()
+    monkeypatch.setenv("VECOMP_LP_PROCESSES", "1")
+    with TestClient(create_app(make_settings())) as client:
+        assert client.get("/health").status_code == 200
+        assert len(remote._WORKERS) == 1 and not remote._WORKERS[0].broken
+        proc = remote._WORKERS[0].proc
+    assert remote._WORKERS == [] and proc.poll() is not None  # closed with the server
+
+
+def test_a_bad_processes_setting_fails_at_startup(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("VECOMP_LP_PROCESSES", "many")
+    with (
+        pytest.raises(OptionsError, match="VECOMP_LP_PROCESSES"),
+        TestClient(create_app(make_settings())),
+    ):
+        pass

@@ -1,0 +1,228 @@
+"""Repair windows in worker processes: the same results as on the caller, whatever happens."""
+
+from __future__ import annotations
+
+import io
+import pickle
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+from bench.generate import program_text
+from solver import api
+from solver.errors import OptionsError, SolverError
+from solver.lp import driver, remote, worker
+from solver.lp.window import PointsResult
+
+DEMO = "demo-wCBXbZYt"
+
+
+@pytest.fixture(scope="module")
+def machine() -> Any:
+    return api.load_machine(api.bundled_machines()[DEMO])
+
+
+@pytest.fixture(scope="module")
+def rounds(machine: Any) -> list[tuple[Any, np.ndarray, str, list[tuple[int, int]]]]:
+    """The repair rounds of the bench program (face passes, small windows), as solved."""
+    seen: list[tuple[Any, np.ndarray, str, list[tuple[int, int]]]] = []
+    real = remote.map_windows
+
+    def spy(fn, windows, threads, data, delta, backend, local_map):  # type: ignore[no-untyped-def]
+        seen.append((data, delta.copy(), backend, list(windows)))
+        return real(fn, windows, threads, data, delta, backend, local_map)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(remote, "map_windows", spy)
+    try:
+        api.compensate_program(program_text(7000), machine, "optimized",
+                               options=api.CompensateOptions(include_points=False))  # fmt: skip
+    finally:
+        mp.undo()
+    assert any(b - a >= 400 for _, _, _, w in seen for a, b in w)  # a face pass is among them
+    return seen
+
+
+@pytest.fixture
+def one_worker() -> Iterator[remote.Worker]:
+    remote.stop()
+    assert remote.start(1) == 1
+    w = remote._WORKERS[0]
+    deadline = time.monotonic() + 60
+    while not w.poll_ready():
+        assert not w.broken, "the worker did not start"
+        assert time.monotonic() < deadline, "the worker did not say hello within 60 s"
+        time.sleep(0.02)
+    yield w
+    remote.stop()
+
+
+def _same(x: PointsResult | None, y: PointsResult | None) -> bool:
+    if x is None or y is None:
+        return x is None and y is None
+    arrays = [(x.d, y.d), (x.phase1, y.phase1)]
+    return x.kind == y.kind and all(
+        (p is None and q is None) or (p is not None and q is not None and np.array_equal(p, q))
+        for p, q in arrays
+    )
+
+
+def _tasks(data: Any, delta: np.ndarray, backend: str, windows: list[tuple[int, int]]
+           ) -> list[remote._Task]:  # fmt: skip
+    return [remote._Task(*remote.local_window(data, delta, a, b), backend) for a, b in windows]
+
+
+def test_a_local_window_is_the_same_problem(rounds: list[Any]) -> None:
+    n = 0
+    for data, delta, backend, windows in rounds:
+        for (a, b), task in zip(windows, _tasks(data, delta, backend, windows), strict=True):
+            here = driver._solve_window(data, delta, backend, a, b)
+            local = remote.solve_tasks([task])[0]
+            assert _same(here, local), (a, b)
+            n += 1
+    assert n >= 10
+
+
+def test_local_window_carries_the_frozen_neighbours(rounds: list[Any]) -> None:
+    data, delta, _, windows = rounds[0]
+    N = delta.shape[0]
+    for a, b in windows:
+        local, d, a2, b2 = remote.local_window(data, delta, a, b)
+        assert b2 - a2 == b - a
+        assert d.shape[0] == (b - a) + (a > 0) + (b < N)
+        if a > 0:
+            assert np.array_equal(d[a2 - 1], delta[a - 1])
+        if b < N:
+            assert np.array_equal(d[b2], delta[b])
+        assert local.rules.sign.shape[0] == d.shape[0] - 1
+        assert np.array_equal(np.asarray(local.E)[a2:b2], data.E[np.arange(a, b)])
+
+
+def test_the_worker_solves_as_the_caller(rounds: list[Any], one_worker: remote.Worker) -> None:
+    data, delta, backend, windows = rounds[0]
+    tasks = _tasks(data, delta, backend, windows)
+    there = one_worker.call(tasks)
+    here = remote.solve_tasks(tasks)
+    assert len(there) == len(here) == len(windows)
+    assert all(_same(x, y) for x, y in zip(there, here, strict=True))
+    assert one_worker.peak_rss_kb > 10_000  # it reports its peak (kB), a Python's at least
+
+
+def _compensated(machine: Any) -> str:
+    r = api.compensate_program(program_text(7000), machine, "optimized",
+                               options=api.CompensateOptions(include_points=False))  # fmt: skip
+    return r.program
+
+
+def test_the_whole_program_is_the_same_with_a_worker(
+    machine: Any, one_worker: remote.Worker, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(remote, "REMOTE_MIN_POINTS", 0)
+    monkeypatch.setattr(remote, "BATCH_POINTS", 300)  # several messages per round
+    calls = []
+    real = remote.Worker.call
+
+    def counted(self: remote.Worker, tasks: Any) -> Any:
+        calls.append(len(tasks))
+        return real(self, tasks)
+
+    monkeypatch.setattr(remote.Worker, "call", counted)
+    with_worker = _compensated(machine)
+    assert sum(calls) > 0 and len(calls) >= 2  # the worker did take windows
+    remote.stop()
+    assert with_worker == _compensated(machine)
+
+
+def test_a_worker_that_dies_leaves_the_caller_to_finish(
+    rounds: list[Any], one_worker: remote.Worker, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(remote, "REMOTE_MIN_POINTS", 0)
+    data, delta, backend, windows = max(rounds, key=lambda r: len(r[3]))
+    fn = lambda ab: driver._solve_window(data, delta, backend, ab[0], ab[1])  # noqa: E731
+    expected = [fn(ab) for ab in windows]
+    one_worker.proc.kill()
+    one_worker.proc.wait()
+    got = remote.map_windows(fn, windows, 2, data, delta, backend, driver._map_windows)
+    assert all(_same(x, y) for x, y in zip(got, expected, strict=True))
+    assert one_worker.broken
+    assert remote.start(1) == 1  # a broken worker is replaced by the next start
+    assert remote._WORKERS[0] is not one_worker
+
+
+def test_an_error_after_a_worker_failure_reaches_the_caller(
+    rounds: list[Any], one_worker: remote.Worker, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(remote, "REMOTE_MIN_POINTS", 0)
+    data, delta, backend, windows = max(rounds, key=lambda r: len(r[3]))
+
+    def fails(self: remote.Worker, tasks: Any) -> Any:
+        self.close()
+        raise RuntimeError("garbled answer")
+
+    def solver_fails(tasks: Any) -> Any:
+        raise SolverError("backend failed")
+
+    monkeypatch.setattr(remote.Worker, "call", fails)
+    monkeypatch.setattr(remote, "solve_tasks", solver_fails)
+    fn = lambda ab: driver._solve_window(data, delta, backend, ab[0], ab[1])  # noqa: E731
+    with pytest.raises(SolverError, match="backend failed"):
+        remote.map_windows(fn, windows, 2, data, delta, backend, driver._map_windows)
+    assert not remote._BUSY  # released for the next round
+
+
+def test_small_rounds_and_no_workers_stay_local(rounds: list[Any]) -> None:
+    remote.stop()
+    data, delta, backend, windows = rounds[0]
+    seen = []
+
+    def local_map(fn: Any, items: Any, threads: int) -> list[Any]:
+        seen.append(threads)
+        return [fn(x) for x in items]
+
+    fn = lambda ab: driver._solve_window(data, delta, backend, ab[0], ab[1])  # noqa: E731
+    got = remote.map_windows(fn, windows, 3, data, delta, backend, local_map)
+    assert seen == [3] and len(got) == len(windows)
+
+
+def test_processes_setting(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("VECOMP_LP_PROCESSES", "0")
+    assert remote.default_processes() == 0
+    monkeypatch.setenv("VECOMP_LP_PROCESSES", "2")
+    assert remote.default_processes() == 2
+    for bad in ("two", "-1"):
+        monkeypatch.setenv("VECOMP_LP_PROCESSES", bad)
+        with pytest.raises(OptionsError, match="VECOMP_LP_PROCESSES"):
+            remote.default_processes()
+
+
+def _frame(obj: Any) -> bytes:
+    payload = pickle.dumps(obj)
+    return remote._LEN.pack(len(payload)) + payload
+
+
+def _answers(out: bytes) -> list[Any]:
+    assert out.startswith(remote.HELLO)
+    rest, got = out[len(remote.HELLO) :], []
+    while rest:
+        (size,) = remote._LEN.unpack(rest[: remote._LEN.size])
+        got.append(pickle.loads(rest[remote._LEN.size : remote._LEN.size + size]))
+        rest = rest[remote._LEN.size + size :]
+    return got
+
+
+def test_worker_loop_answers_and_survives_bad_messages(rounds: list[Any]) -> None:
+    data, delta, backend, windows = rounds[0]
+    tasks = _tasks(data, delta, backend, windows[:2])
+    bad = remote._LEN.pack(5) + b"junk!"
+    inp = io.BytesIO(_frame(tasks) + bad + _frame(tasks) + remote._LEN.pack(99) + b"cut")
+    out = io.BytesIO()
+    assert worker.serve(inp, out) == 0  # a cut message ends the loop like a closed input
+    first, second, third = _answers(out.getvalue())
+    assert first[0] == "ok" and all(
+        _same(x, y) for x, y in zip(first[1], remote.solve_tasks(tasks), strict=True)
+    )
+    assert second[0] == "error" and "UnpicklingError" in second[1]
+    assert third[0] == "ok"
