@@ -137,7 +137,11 @@ class Worker:
         if self.proc.poll() is not None:
             self.broken = True
             return False
-        readable, _, _ = select.select([self.proc.stdout], [], [], 0)
+        try:
+            readable, _, _ = select.select([self.proc.stdout], [], [], 0)
+        except (OSError, ValueError):  # no select on pipes (Windows): no worker
+            self.close()
+            return False
         if readable:
             line = self.proc.stdout.readline()
             if line == HELLO:
