@@ -3,18 +3,18 @@
 Reads messages from stdin (8-byte little-endian length, then a pickle of a list of windows),
 solves them with `remote.solve_tasks` and writes back ("ok", results, peak kB) or ("error",
 description, peak kB) the same way, until its input closes. It says `remote.HELLO` once its
-imports are done. Its stdout carries nothing else (print goes to stderr).
+imports are done. The messages have the process's stdout to themselves: before anything is
+imported, file descriptor 1 is moved aside for them and pointed at stderr, so that neither
+print nor a C library writing to fd 1 can break the stream.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import pickle
 import sys
 from typing import Any, BinaryIO
-
-import solver.lp.driver  # noqa: F401  (imports done before the hello, not on a window)
-from solver.lp.remote import _LEN, HELLO, solve_tasks
 
 
 def _peak_kb() -> int:
@@ -37,6 +37,9 @@ def _read(stream: BinaryIO, size: int) -> bytes | None:
 
 def serve(inp: BinaryIO, out: BinaryIO) -> int:
     """The message loop; returns 0 when the input closes."""
+    import solver.lp.driver  # noqa: F401  (imports done before the hello, not on a window)
+    from solver.lp.remote import _LEN, HELLO, solve_tasks
+
     with contextlib.suppress(ImportError):
         import clarabel  # noqa: F401  (the first window would pay for it otherwise)
     out.write(HELLO)
@@ -60,9 +63,12 @@ def serve(inp: BinaryIO, out: BinaryIO) -> int:
 
 
 def main() -> int:
-    inp, out = sys.stdin.buffer, sys.stdout.buffer
-    sys.stdout = sys.stderr  # nothing but messages on the pipe
-    return serve(inp, out)
+    sys.stdout.flush()
+    proto = os.dup(1)
+    os.dup2(2, 1)  # whatever writes to fd 1 from now on goes to stderr
+    sys.stdout = sys.stderr
+    with os.fdopen(proto, "wb") as out:
+        return serve(sys.stdin.buffer, out)
 
 
 if __name__ == "__main__":

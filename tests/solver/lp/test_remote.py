@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import io
 import pickle
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -226,3 +228,25 @@ def test_worker_loop_answers_and_survives_bad_messages(rounds: list[Any]) -> Non
     )
     assert second[0] == "error" and "UnpicklingError" in second[1]
     assert third[0] == "ok"
+
+
+def test_nothing_but_messages_reach_the_workers_stdout() -> None:
+    # print and C-level writes to fd 1 inside the worker go to stderr, not into the stream
+    code = (
+        "import os, sys\n"
+        "import solver.lp.remote as r\n"
+        "def noisy(tasks):\n"
+        "    print('noise from print', flush=True)\n"
+        "    os.write(1, b'noise from fd 1\\n')\n"
+        "    return []\n"
+        "r.solve_tasks = noisy\n"
+        "import solver.lp.worker as w\n"
+        "sys.exit(w.main())\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], input=_frame([]), capture_output=True, timeout=120
+    )
+    assert done.returncode == 0
+    (answer,) = _answers(done.stdout)
+    assert answer[0] == "ok" and answer[1] == []
+    assert b"noise from print" in done.stderr and b"noise from fd 1" in done.stderr
