@@ -48,17 +48,21 @@ def rounds(machine: Any) -> list[tuple[Any, np.ndarray, str, list[tuple[int, int
     return seen
 
 
+def _started(n: int) -> list[remote.Worker]:
+    remote.stop()
+    assert remote.start(n) == n
+    deadline = time.monotonic() + 60
+    for w in remote._WORKERS:
+        while not w.poll_ready():
+            assert not w.broken, "the worker did not start"
+            assert time.monotonic() < deadline, "the worker did not say hello within 60 s"
+            time.sleep(0.02)
+    return list(remote._WORKERS)
+
+
 @pytest.fixture
 def one_worker() -> Iterator[remote.Worker]:
-    remote.stop()
-    assert remote.start(1) == 1
-    w = remote._WORKERS[0]
-    deadline = time.monotonic() + 60
-    while not w.poll_ready():
-        assert not w.broken, "the worker did not start"
-        assert time.monotonic() < deadline, "the worker did not say hello within 60 s"
-        time.sleep(0.02)
-    yield w
+    yield _started(1)[0]
     remote.stop()
 
 
@@ -119,23 +123,27 @@ def _compensated(machine: Any) -> str:
     return r.program
 
 
-def test_the_whole_program_is_the_same_with_a_worker(
-    machine: Any, one_worker: remote.Worker, monkeypatch: pytest.MonkeyPatch
+@pytest.mark.parametrize("processes", [1, 2])
+def test_the_whole_program_is_the_same_with_workers(
+    machine: Any, processes: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    workers = _started(processes)
     monkeypatch.setattr(remote, "REMOTE_MIN_POINTS", 0)
     monkeypatch.setattr(remote, "BATCH_POINTS", 300)  # several messages per round
-    calls = []
+    calls: dict[int, int] = {}
     real = remote.Worker.call
 
     def counted(self: remote.Worker, tasks: Any) -> Any:
-        calls.append(len(tasks))
+        calls[id(self)] = calls.get(id(self), 0) + len(tasks)
         return real(self, tasks)
 
     monkeypatch.setattr(remote.Worker, "call", counted)
-    with_worker = _compensated(machine)
-    assert sum(calls) > 0 and len(calls) >= 2  # the worker did take windows
-    remote.stop()
-    assert with_worker == _compensated(machine)
+    try:
+        with_workers = _compensated(machine)
+    finally:
+        remote.stop()
+    assert set(calls) == {id(w) for w in workers}  # every worker took windows
+    assert with_workers == _compensated(machine)
 
 
 def test_a_worker_that_dies_leaves_the_caller_to_finish(
