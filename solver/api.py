@@ -354,7 +354,8 @@ def _positions(machine: Machine, positions: Any) -> Array:
     n = len(machine.axis_names)
     if arr.ndim != 2 or arr.shape[1] != n:
         raise OptionsError(
-            f"positions must have shape (N, {n}) with columns {machine.axis_names}, got {arr.shape}"
+            f"positions must have shape (N, {n}) with columns {machine.axis_names}, "
+            f"got {arr.shape}"
         )
     if not np.all(np.isfinite(arr)):
         bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])

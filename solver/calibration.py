@@ -82,7 +82,9 @@ class Calibration:
 
     def is_zero(self) -> bool:
         loc_zero = all(not np.any(v) for v in self.location.values())
-        comp_zero = all(all(not any(c.values) for c in comps) for comps in self.components.values())
+        comp_zero = all(
+            all(not any(c.values) for c in comps) for comps in self.components.values()
+        )
         return loc_zero and comp_zero
 
     def digest(self) -> str:
@@ -187,7 +189,9 @@ def _component(
     if not isinstance(pos_raw, list) or not isinstance(val_raw, list):
         raise CalibrationError(f"error {name}: 'positions' and 'values' must be lists")
     if len(pos_raw) != len(val_raw):
-        raise CalibrationError(f"error {name}: {len(pos_raw)} positions but {len(val_raw)} values")
+        raise CalibrationError(
+            f"error {name}: {len(pos_raw)} positions but {len(val_raw)} values"
+        )
     if len(pos_raw) < 2:
         raise CalibrationError(f"error {name}: a table needs at least 2 points")
     pos = tuple(_finite(f"{name} positions[{i}]", p) for i, p in enumerate(pos_raw))

@@ -204,7 +204,9 @@ class FeatureFrames:
         return out
 
 
-def _frames(k: Kinematics, q: Array, processes: Sequence[Process], index: Array) -> FeatureFrames:
+def _frames(
+    k: Kinematics, q: Array, processes: Sequence[Process], index: Array
+) -> FeatureFrames:
     """Feature frames of each point's process (nominal poses only where a frame needs them)."""
     special = [i for i, p in enumerate(processes) if p.cone_axis is not None or p.feed_frame]
     idx = np.flatnonzero(np.isin(index, special)) if special else np.zeros(0, dtype=np.intp)

@@ -148,7 +148,9 @@ def _setup(value: Any) -> Array:
     return T
 
 
-def machine_from_dict(data: Mapping[str, Any], limits: CalibrationLimits | None = None) -> Machine:
+def machine_from_dict(
+    data: Mapping[str, Any], limits: CalibrationLimits | None = None
+) -> Machine:
     """Build and validate a Machine from its JSON object (see api.md)."""
     if not isinstance(data, Mapping):
         raise MachineError("machine: expected a JSON object")

@@ -132,11 +132,8 @@ def feature_frames(
         norm = np.linalg.norm(j_f, axis=1)
         # cone axis parallel to the tool axis: the flank normal is undefined; keep the tool x axis
         fallback = norm < 1e-9
-        j_f = np.where(
-            fallback[:, None],
-            np.array([0.0, 1.0, 0.0]),
-            j_f / np.where(fallback, 1.0, norm)[:, None],
-        )
+        j_f = np.where(fallback[:, None], np.array([0.0, 1.0, 0.0]), j_f / np.where(
+            fallback, 1.0, norm)[:, None])
         k_f = np.cross(i_f, j_f)
         return np.stack([i_f, j_f, k_f], axis=1)
     if process.feed_frame and tip_positions is not None and n_pts > 1:
@@ -155,10 +152,8 @@ def feature_frames(
 def to_feature_frame(R: Array, twist: Array) -> Array:
     """H t for twists (N, 6) or Jacobians (N, 6, n): both halves rotated by R (N, 3, 3)."""
     # each half is written into the result (no two half-size arrays and a concatenated copy)
-    out = np.empty(
-        np.broadcast_shapes(R.shape[:1], twist.shape[:1]) + twist.shape[1:],
-        dtype=np.result_type(R, twist),
-    )
+    out = np.empty(np.broadcast_shapes(R.shape[:1], twist.shape[:1]) + twist.shape[1:],
+                   dtype=np.result_type(R, twist))
     # einsum, not matmul: matmul into these strided halves allocates a full-size temporary
     # (+120 MB at 10^6 points for a Jacobian)
     spec = "nij,nj->ni" if twist.ndim == 2 else "nij,njk->nik"

@@ -146,7 +146,9 @@ def findings(an: Analysis, piece: PieceProgram, default_flags: dict[str, Any]) -
         "slot_at_b0": _b0_point(an, piece),
         "away_from_pole": _away_from_pole(an, working),
         "uncontrollable_residual": _uncontrollable(an, working),
-        "reversals_whole_program": {k: group_stats(an, _all(an), k)["reversals"] for k in an.runs},
+        "reversals_whole_program": {
+            k: group_stats(an, _all(an), k)["reversals"] for k in an.runs
+        },
         "default_options_optimized_flags": default_flags,
         "paper": PAPER,
     }
@@ -267,15 +269,11 @@ def _print_summary(fig: dict[str, Any], out_dir: Path, stream: IO[str]) -> None:
             p(f"         vs five-component regular: linear {_fmt(r5['linear_mm'])}, rotary "
               f"{_fmt(r5['rotary_rad'])}, weighted {_fmt(r5['weighted_mm'])}")  # fmt: skip
     b0 = fig["slot_at_b0"]
-    p(
-        f"  slot at B = 0 (line {b0['line']}): {', '.join(b0['flags'])}; EAV left "
-        f"{b0['residual_EAV_mrad']:.4f} mrad (paper: about {PAPER['residual_at_b0_mrad']} mrad)"
-    )
+    p(f"  slot at B = 0 (line {b0['line']}): {', '.join(b0['flags'])}; EAV left "
+      f"{b0['residual_EAV_mrad']:.4f} mrad (paper: about {PAPER['residual_at_b0_mrad']} mrad)")
     p(f"  paper: up to {PAPER['l1_reduction_up_to_percent']:.0f} % less l1")
-    p(
-        f"  wrote machine.json, test_piece.nc, test_piece.regular.nc, test_piece.optimized.nc, "
-        f"report.json, report.html in {fig['runtime_s']:.1f} s"
-    )
+    p(f"  wrote machine.json, test_piece.nc, test_piece.regular.nc, test_piece.optimized.nc, "
+      f"report.json, report.html in {fig['runtime_s']:.1f} s")
 
 
 def _fmt(v: float | None) -> str:

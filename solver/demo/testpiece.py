@@ -223,3 +223,4 @@ def make_test_piece(machine: Machine) -> PieceProgram:
     w.add("M30")
     w.add("%")
     return PieceProgram("\n".join(w.lines) + "\n", features)
+

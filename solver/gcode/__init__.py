@@ -151,7 +151,5 @@ def read_program(text: str, axes: Sequence[str], options: ReadOptions | None = N
         if where is not None:
             raise AlreadyCompensatedError(
                 "the program already carries a vecomp provenance comment (compensated); "
-                "use force to compensate it again",
-                line=where,
-            )
+                "use force to compensate it again", line=where)
     return Program(Interpreter(ax, opt).run(text, scan))

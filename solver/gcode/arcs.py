@@ -19,11 +19,8 @@ RADIUS_REL_TOL = 0.001
 
 
 def center_from_ijk(
-    start: tuple[float, float],
-    end: tuple[float, float],
-    center: tuple[float, float],
-    line: int,
-    abs_tol: float = RADIUS_ABS_TOL_MM,
+    start: tuple[float, float], end: tuple[float, float], center: tuple[float, float],
+    line: int, abs_tol: float = RADIUS_ABS_TOL_MM,
 ) -> tuple[float, float]:
     """Validate a center-format arc: start and end radius must agree (LinuxCNC's rule)."""
     r1 = math.hypot(start[0] - center[0], start[1] - center[1])
@@ -60,11 +57,8 @@ def center_from_radius(
 
 
 def sweep(
-    start: tuple[float, float],
-    end: tuple[float, float],
-    center: tuple[float, float],
-    cw: bool,
-    turns: int,
+    start: tuple[float, float], end: tuple[float, float], center: tuple[float, float],
+    cw: bool, turns: int,
 ) -> float:
     """Signed swept angle (rad, negative for G2) from start to end about center, with P turns.
 
@@ -98,12 +92,8 @@ def chord_count(radius: float, angle: float, tolerance: float) -> int:
 
 
 def arc_points(
-    start: np.ndarray,
-    end: np.ndarray,
-    plane: tuple[int, int],
-    center: tuple[float, float],
-    angle: float,
-    fractions: np.ndarray,
+    start: np.ndarray, end: np.ndarray, plane: tuple[int, int], center: tuple[float, float],
+    angle: float, fractions: np.ndarray,
 ) -> np.ndarray:
     """Points of the arc at `fractions` (k,) of the sweep: (k, n) machine positions.
 

@@ -26,12 +26,8 @@ _SAFE_VALUE_RE = re.compile(r"[^\s()=;]+")
 
 def make_provenance(version: str, machine: str, calibration_hash: str, strategy: str) -> str:
     """The provenance comment text (one line, no line ending) for the first output line."""
-    fields = {
-        "version": version,
-        "machine": machine,
-        "calibration": calibration_hash,
-        "strategy": strategy,
-    }
+    fields = {"version": version, "machine": machine, "calibration": calibration_hash,
+              "strategy": strategy}
     parts = []
     for key, value in fields.items():
         # Blanks and parentheses would end the comment or break KEY=VALUE parsing.

@@ -84,86 +84,28 @@ ROTARY = frozenset("ABC")
 # G codes as round(10 * number): G43.4 -> 434.
 MOTION_G = frozenset({0, 10, 20, 30, 730, 800, 810, 820, 830, 840, 850, 860, 870, 880, 890})
 CYCLE_G = frozenset({730, 810, 820, 830, 840, 850, 860, 870, 880, 890})
-KNOWN_G = MOTION_G | frozenset(
-    {
-        40,
-        80,
-        170,
-        180,
-        190,
-        200,
-        210,
-        400,
-        430,
-        490,
-        520,
-        530,
-        540,
-        550,
-        560,
-        570,
-        580,
-        590,
-        591,
-        592,
-        593,
-        610,
-        611,
-        640,
-        900,
-        910,
-        901,
-        911,
-        920,
-        921,
-        922,
-        930,
-        940,
-        950,
-        960,
-        970,
-        980,
-        990,
-        690,
-    }
-)
+KNOWN_G = MOTION_G | frozenset({
+    40, 80, 170, 180, 190, 200, 210, 400, 430, 490, 520, 530, 540, 550, 560, 570, 580, 590,
+    591, 592, 593, 610, 611, 640, 900, 910, 901, 911, 920, 921, 922, 930, 940, 950, 960, 970,
+    980, 990, 690,
+})
 TCP_ON_G = {434: "G43.4 (TCP)", 435: "G43.5 (TCP)", 682: "G68.2 (tilted work plane)"}
 TCP_OFF_G = frozenset({490, 690})
 TCP_ON_M = {128: "M128 (TCP)", 428: "M428 (TCP, LinuxCNC remap)"}
 TCP_OFF_M = frozenset({129, 429})
 REFUSED_G = {
     100: "G10 (changes offset or tool tables)",
-    280: "G28 (move to a stored position)",
-    281: "G28.1",
-    300: "G30 (stored position)",
-    301: "G30.1",
-    382: "G38.2 probing",
-    383: "G38.3 probing",
-    384: "G38.4 probing",
-    385: "G38.5 probing",
-    330: "G33 spindle-synchronized motion",
-    331: "G33.1 rigid tapping",
-    760: "G76 threading cycle",
-    50: "G5 spline",
-    51: "G5.1 spline",
-    52: "G5.2 NURBS",
-    53: "G5.3 NURBS",
-    410: "G41 cutter compensation",
-    420: "G42 cutter compensation",
-    411: "G41.1 cutter compensation",
-    421: "G42.1 cutter compensation",
-    431: "G43.1 dynamic tool length offset",
-    432: "G43.2 additional tool length offset",
-    70: "G7 lathe diameter mode",
-    923: "G92.3 (restores unknown offsets)",
-    150: "G15 polar mode",
-    160: "G16 polar mode",
-    700: "G70 lathe cycle",
-    710: "G71 lathe cycle",
-    720: "G72 lathe cycle",
-    740: "G74 tapping cycle",
-    120: "G12",
-    130: "G13",
+    280: "G28 (move to a stored position)", 281: "G28.1", 300: "G30 (stored position)",
+    301: "G30.1", 382: "G38.2 probing", 383: "G38.3 probing", 384: "G38.4 probing",
+    385: "G38.5 probing", 330: "G33 spindle-synchronized motion", 331: "G33.1 rigid tapping",
+    760: "G76 threading cycle", 50: "G5 spline", 51: "G5.1 spline", 52: "G5.2 NURBS",
+    53: "G5.3 NURBS", 410: "G41 cutter compensation", 420: "G42 cutter compensation",
+    411: "G41.1 cutter compensation", 421: "G42.1 cutter compensation",
+    431: "G43.1 dynamic tool length offset", 432: "G43.2 additional tool length offset",
+    70: "G7 lathe diameter mode", 923: "G92.3 (restores unknown offsets)",
+    150: "G15 polar mode", 160: "G16 polar mode",
+    700: "G70 lathe cycle", 710: "G71 lathe cycle", 720: "G72 lathe cycle",
+    740: "G74 tapping cycle", 120: "G12", 130: "G13",
 }
 REFUSED_M = {98: "M98 subprogram call", 99: "M99 subprogram return"}
 END_M = frozenset({2, 30})
@@ -172,8 +114,7 @@ OTHER_LETTERS = frozenset("NFSTHDPQRLIJK")
 _TRAORI_RE = re.compile(r"\b(TRAORI|TRAFOOF|CYCLE800)\b", re.I)
 _OWORD_KIND_RE = re.compile(
     r"[ \t]*/?[ \t]*(?:[Nn][ \t]*\d+(?:\.\d*)?[ \t]*)?[Oo][ \t]*(?:<[^>]*>|\d+|\[[^\]]*\])"
-    r"[ \t]*([A-Za-z]*)",
-    re.A,
+    r"[ \t]*([A-Za-z]*)", re.A
 )
 _AXIS_LETTER_RE = re.compile(r"[XYZABCUVWxyzabcuvw]")
 
@@ -268,11 +209,8 @@ class Interpreter:
             ln = idx + 1
             if self.tainted_by is not None:
                 self.passthrough.append(
-                    PassedLine(
-                        ln,
-                        f"after the pass-through of line {self.tainted_by}: axis positions unknown",
-                    )
-                )
+                    PassedLine(ln, f"after the pass-through of line {self.tainted_by}: "
+                                   "axis positions unknown"))
                 idx += 1
                 continue
             if self.tcp_region is not None or self.sub_region is not None:
@@ -367,9 +305,8 @@ class Interpreter:
             # A G1 without feed: the line path raises there, in the same state.
             return [i0 + int(np.argmax(unfed))]
         scale = np.array([1.0 if r else self.scale for r in self.rotary])
-        pos = run_positions(
-            words, np.array(self.pos), scale, np.array(self.offset), self.incremental
-        )
+        pos = run_positions(words, np.array(self.pos), scale, np.array(self.offset),
+                            self.incremental)
         if not self.incremental and np.all(scale == 1.0) and all(o == 0.0 for o in self.offset):
             # The positions hold the words' values where they are present (v * 1 + 0): the
             # writer reads them there instead of keeping a second (k, n) copy.
@@ -382,19 +319,8 @@ class Interpreter:
         self.chunks_kind.append(np.where(motion == 0, KIND_RAPID, KIND_FEED).astype(np.int8))
         self.chunks_fm.append(np.full(k, self.feed_mode, dtype=np.int8))
         self.chunk_rows += k
-        self._add_motion(
-            Block(
-                i0,
-                first,
-                k,
-                EVENT_MOTION,
-                self.incremental,
-                self.scale,
-                False,
-                self.offset_t,
-                run=words,
-            )
-        )
+        self._add_motion(Block(i0, first, k, EVENT_MOTION, self.incremental, self.scale, False,
+                                 self.offset_t, run=words))
         self.pos = pos[-1].tolist()
         self.motion = int(motion[-1])
         self.feed = float(feed[-1])
@@ -448,10 +374,7 @@ class Interpreter:
             kind = m.group(1).lower() if m else ""
             err = UnsupportedGcodeError(
                 f"O-word statement ({kind or 'label'}): control flow and subprograms are not "
-                "compensated as text",
-                line=ln,
-                column=1,
-            )
+                "compensated as text", line=ln, column=1)
             if kind == "sub" and self.opt.passthrough_unsupported:
                 self.passthrough.append(PassedLine(ln, err.detail))
                 self.sub_region = "a subroutine definition"
@@ -463,36 +386,23 @@ class Interpreter:
             if am is not None and not tl.words:
                 num = am.group("num")
                 if num is not None and int(num) >= 5000:
-                    raise _RefusalError(
-                        UnsupportedGcodeError(
-                            f"assignment to parameter #{num} (offsets / system state)",
-                            line=ln,
-                            column=col + 1,
-                        ),
-                        moves=True,
-                    )
+                    raise _RefusalError(UnsupportedGcodeError(
+                        f"assignment to parameter #{num} (offsets / system state)",
+                        line=ln, column=col + 1), moves=True)
                 self.seen_code = True
                 return  # a plain parameter assignment moves nothing; its use is refused
             code = re.sub(r"\([^)]*\)|;.*", "", content)
-            raise _RefusalError(
-                UnsupportedGcodeError(
-                    "axis or word value from a parameter or expression cannot be compensated as "
-                    "text",
-                    line=ln,
-                    column=col + 1,
-                ),
-                moves=bool(_AXIS_LETTER_RE.search(code)),
-            )
+            raise _RefusalError(UnsupportedGcodeError(
+                "axis or word value from a parameter or expression cannot be compensated as "
+                "text", line=ln, column=col + 1), moves=bool(_AXIS_LETTER_RE.search(code)))
         if not tl.words:
             return
         self._block(idx, ln, [(w.letter, w.number) for w in tl.words], tl.words)
 
     def _tcp_refusal(self, what: str, ln: int, col: int) -> None:
         err = UnsupportedGcodeError(
-            f"{what}: axis words are tool-tip coordinates, not axis commands",
-            line=ln,
-            column=col + 1,
-        )
+            f"{what}: axis words are tool-tip coordinates, not axis commands", line=ln,
+            column=col + 1)
         if self.opt.passthrough_unsupported:
             self.tcp_region = f"the {what} region opened on line {ln}"
             raise _RefusalError(err, moves=False) from None
@@ -505,22 +415,18 @@ class Interpreter:
             spans = tokenize_line(self.contents[self.cur], self.cur + 1).words
         return spans[k].start + 1 if k < len(spans) else None
 
-    def _block(
-        self, idx: int, ln: int, words: list[tuple[str, str]], spans: list[Word] | None
-    ) -> None:
+    def _block(self, idx: int, ln: int, words: list[tuple[str, str]],
+               spans: list[Word] | None) -> None:
         self.seen_code = True
         gs: list[int] = []
         ms: list[int] = []
         vals: dict[str, float] = {}
         axis_words: dict[int, float] = {}
         for k, (letter, num) in enumerate(words):
-            if (
-                len(num) > 20
-                and not abs(float(num.replace(" ", "").replace("\t", ""))) < MAX_ABS_VALUE
-            ):
-                raise GcodeError(
-                    f"{letter} value out of range", line=ln, column=self._col(spans, k)
-                )
+            if len(num) > 20 and not abs(float(num.replace(" ", "").replace("\t", ""))) < \
+                    MAX_ABS_VALUE:
+                raise GcodeError(f"{letter} value out of range", line=ln,
+                                 column=self._col(spans, k))
             if letter == "G":
                 v = float(num.replace(" ", "").replace("\t", ""))
                 code = round(v * 10)
@@ -531,9 +437,8 @@ class Interpreter:
             if letter == "M":
                 v = float(num.replace(" ", "").replace("\t", ""))
                 if v != int(v):
-                    raise GcodeError(
-                        f"M{num} is not an M code", line=ln, column=self._col(spans, k)
-                    )
+                    raise GcodeError(f"M{num} is not an M code", line=ln,
+                                     column=self._col(spans, k))
                 ms.append(int(v))
                 continue
             if letter in ALL_AXES:
@@ -541,36 +446,24 @@ class Interpreter:
                 if i is None:
                     raise GcodeError(
                         f"{letter} word, but the machine has no {letter} axis (axes "
-                        f"{''.join(self.axes)})",
-                        line=ln,
-                        column=self._col(spans, k),
-                    )
+                        f"{''.join(self.axes)})", line=ln, column=self._col(spans, k))
                 if i in axis_words:
-                    raise GcodeError(
-                        f"multiple {letter} words on one line", line=ln, column=self._col(spans, k)
-                    )
+                    raise GcodeError(f"multiple {letter} words on one line", line=ln,
+                                     column=self._col(spans, k))
                 axis_words[i] = float(num.replace(" ", "").replace("\t", ""))
                 continue
             if letter in OTHER_LETTERS:
                 if letter in vals and letter != "N":
-                    raise GcodeError(
-                        f"multiple {letter} words on one line", line=ln, column=self._col(spans, k)
-                    )
+                    raise GcodeError(f"multiple {letter} words on one line", line=ln,
+                                     column=self._col(spans, k))
                 vals[letter] = float(num.replace(" ", "").replace("\t", ""))
                 continue
             if letter in "UVW":
-                raise GcodeError(
-                    f"{letter} word, but the machine has no {letter} axis (axes "
-                    f"{''.join(self.axes)})",
-                    line=ln,
-                    column=self._col(spans, k),
-                )
-            raise _RefusalError(
-                UnsupportedGcodeError(
-                    f"unsupported word letter {letter}", line=ln, column=self._col(spans, k)
-                ),
-                moves=True,
-            )
+                raise GcodeError(f"{letter} word, but the machine has no {letter} axis (axes "
+                                 f"{''.join(self.axes)})", line=ln, column=self._col(spans, k))
+            raise _RefusalError(UnsupportedGcodeError(
+                f"unsupported word letter {letter}", line=ln, column=self._col(spans, k)),
+                moves=True)
 
         motion: int | None = None
         nonmodal: int | None = None
@@ -579,14 +472,11 @@ class Interpreter:
             if code in TCP_ON_G:
                 self._tcp_refusal(TCP_ON_G[code], ln, 0)
             if code in REFUSED_G:
-                raise _RefusalError(
-                    UnsupportedGcodeError(f"{REFUSED_G[code]} is not supported", line=ln),
-                    moves=True,
-                )
+                raise _RefusalError(UnsupportedGcodeError(
+                    f"{REFUSED_G[code]} is not supported", line=ln), moves=True)
             if code not in KNOWN_G:
-                raise _RefusalError(
-                    UnsupportedGcodeError(f"unknown G code G{code / 10:g}", line=ln), moves=True
-                )
+                raise _RefusalError(UnsupportedGcodeError(
+                    f"unknown G code G{code / 10:g}", line=ln), moves=True)
             if code in MOTION_G or code == 800:
                 if motion == 800 or (motion is not None and code == 800):
                     # rs274 accepts G80 with another motion code: the other one wins.
@@ -605,10 +495,8 @@ class Interpreter:
             if m in TCP_ON_M:
                 self._tcp_refusal(TCP_ON_M[m], ln, 0)
             if m in REFUSED_M:
-                raise _RefusalError(
-                    UnsupportedGcodeError(f"{REFUSED_M[m]} is not compensated as text", line=ln),
-                    moves=True,
-                )
+                raise _RefusalError(UnsupportedGcodeError(
+                    f"{REFUSED_M[m]} is not compensated as text", line=ln), moves=True)
 
         # RS274/NGC order of execution: feed mode, feed, ..., plane, units, distance, motion.
         for code in gs:
@@ -643,14 +531,11 @@ class Interpreter:
                 self.retract_to_r = False
             elif code == 990:
                 self.retract_to_r = True
-        if (
-            "R" in vals
-            and motion is None
-            and self.motion not in CYCLE_G
-            and self.motion not in (20, 30)
-        ):
+        if "R" in vals and motion is None and self.motion not in CYCLE_G and self.motion not in (
+                20, 30):
             if 19 in ms and 640 in gs:
-                raise GcodeError("R word is ambiguous on a line with both G64 and M19", line=ln)
+                raise GcodeError("R word is ambiguous on a line with both G64 and M19",
+                                 line=ln)
             if 19 not in ms:
                 raise GcodeError("R word with no G code that uses it", line=ln)
 
@@ -689,11 +574,8 @@ class Interpreter:
         if code in (921, 922):
             self.offset = [0.0] * self.n
             self._new_offset()
-            self.blocks.append(
-                Block(
-                    idx, self._nrows(), 0, EVENT_G92_RESET, False, self.scale, False, self.offset_t
-                )
-            )
+            self.blocks.append(Block(idx, self._nrows(), 0, EVENT_G92_RESET, False,
+                                     self.scale, False, self.offset_t))
             return
         if not axis_words:
             raise GcodeError(f"G{code / 10:g} without axis words", line=ln)
@@ -705,19 +587,8 @@ class Interpreter:
                 self.offset[i] = v * s
         self._new_offset()
         if code == 920:
-            self.blocks.append(
-                Block(
-                    idx,
-                    self._nrows(),
-                    0,
-                    EVENT_G92,
-                    False,
-                    self.scale,
-                    False,
-                    self.offset_t,
-                    axes_set=tuple(axis_words),
-                )
-            )
+            self.blocks.append(Block(idx, self._nrows(), 0, EVENT_G92, False, self.scale,
+                                     False, self.offset_t, axes_set=tuple(axis_words)))
 
     def _add_motion(self, block: Block) -> None:
         """Append a motion block; after a canned cycle the drill axis is at the retract level,
@@ -725,8 +596,7 @@ class Interpreter:
         if self.after_cycle:
             block.start = tuple(self.pos)
         self.after_cycle = (block.cycle is not None and block.count > 0) or (
-            self.after_cycle and block.count == 0
-        )
+            self.after_cycle and block.count == 0)
         self.blocks.append(block)
 
     def _new_offset(self) -> None:
@@ -758,9 +628,8 @@ class Interpreter:
         self.kinds.append(last_kind)
         self.feed_modes.extend([self.feed_mode] * count)
 
-    def _straight(
-        self, idx: int, ln: int, mo: int, axis_words: dict[int, float], g53: bool, has_f: bool
-    ) -> None:
+    def _straight(self, idx: int, ln: int, mo: int, axis_words: dict[int, float], g53: bool,
+                  has_f: bool) -> None:
         if mo == 10:
             self._need_feed(ln, has_f, "G1")
         t = self._target(axis_words, g53)
@@ -769,13 +638,8 @@ class Interpreter:
         if mo == 10 and self.opt.max_segment is not None:
             pieces = self._pieces(self.pos, t)
         if pieces == 1:
-            self._emit(
-                t,
-                1,
-                KIND_FEED if mo == 10 else KIND_RAPID,
-                ln,
-                KIND_FEED if mo == 10 else KIND_RAPID,
-            )
+            self._emit(t, 1, KIND_FEED if mo == 10 else KIND_RAPID, ln,
+                       KIND_FEED if mo == 10 else KIND_RAPID)
         else:
             p0 = np.array(self.pos)
             p1 = np.array(t)
@@ -783,21 +647,10 @@ class Interpreter:
             rows = p0[None, :] + f * (p1 - p0)[None, :]
             rows[-1] = p1
             self._emit(rows.ravel().tolist(), pieces, KIND_PIECE, ln, KIND_FEED)
-        self._add_motion(
-            Block(
-                idx,
-                first,
-                pieces,
-                EVENT_MOTION,
-                self.incremental,
-                self.scale,
-                g53,
-                self.offset_t,
-                replace=pieces > 1,
-                inverse_time=self.feed_mode == FEED_INVERSE_TIME,
-                feed=self.feed,
-            )
-        )
+        self._add_motion(Block(idx, first, pieces, EVENT_MOTION, self.incremental, self.scale,
+                                 g53, self.offset_t, replace=pieces > 1,
+                                 inverse_time=self.feed_mode == FEED_INVERSE_TIME,
+                                 feed=self.feed))
         self.pos = t
 
     def _pieces(self, p0: Sequence[float], p1: Sequence[float]) -> int:
@@ -810,11 +663,8 @@ class Interpreter:
     def _limit(self, pieces: float, what: str) -> int:
         """Pieces for one line (at least 1), refusing absurd counts (huge moves, tiny limits)."""
         if not pieces < MAX_PIECES:
-            raise GcodeError(
-                f"{what} would need more than {MAX_PIECES} pieces (tolerance or "
-                "max_segment too small for its size)",
-                line=self.cur + 1,
-            )
+            raise GcodeError(f"{what} would need more than {MAX_PIECES} pieces (tolerance or "
+                             "max_segment too small for its size)", line=self.cur + 1)
         return max(1, math.ceil(pieces - 1e-9))
 
     def _plane_axes(self, ln: int) -> tuple[int, int, str, str]:
@@ -824,9 +674,8 @@ class Interpreter:
             raise GcodeError(f"arc in the {a}{b} plane, but the machine lacks {a} or {b}", line=ln)
         return self.index[a], self.index[b], ia, ib
 
-    def _arc(
-        self, idx: int, ln: int, cw: bool, axis_words: dict[int, float], vals: dict[str, float]
-    ) -> None:
+    def _arc(self, idx: int, ln: int, cw: bool, axis_words: dict[int, float],
+             vals: dict[str, float]) -> None:
         if self.opt.arcs == "reject":
             raise UnsupportedGcodeError("arc (G2/G3) refused: arcs='reject'", line=ln)
         self._need_feed(ln, "F" in vals, "arc")
@@ -848,9 +697,8 @@ class Interpreter:
             r_form, r_sign = True, (1.0 if r > 0 else -1.0)
         else:
             if not has_ijk:
-                raise GcodeError(
-                    f"{li} and {lj} words both missing for a center-format arc", line=ln
-                )
+                raise GcodeError(f"{li} and {lj} words both missing for a center-format arc",
+                                 line=ln)
             if self.arc_absolute:
                 c = (vals.get(li, 0.0) * s + self.offset[i], vals.get(lj, 0.0) * s + self.offset[j])
             else:
@@ -862,68 +710,45 @@ class Interpreter:
         p1 = np.array(t)
         first = self._nrows()
         inv = self.feed_mode == FEED_INVERSE_TIME
-        info = ArcInfo(
-            (i, j), center, cw, turns, r_form, r_sign, self.arc_absolute, self.feed if inv else None
-        )
+        info = ArcInfo((i, j), center, cw, turns, r_form, r_sign, self.arc_absolute,
+                       self.feed if inv else None)
         if self.opt.arcs == "keep":
             self._emit(t, 1, KIND_ARC, ln, KIND_ARC)
             count = 1
         else:
             radius = math.hypot(start[0] - center[0], start[1] - center[1])
-            count = self._limit(
-                float(arcs.chord_count_real(radius, angle, self.opt.arc_tolerance)), "arc"
-            )
+            count = self._limit(float(arcs.chord_count_real(radius, angle,
+                                                            self.opt.arc_tolerance)), "arc")
             if self.opt.max_segment is not None:
-                length = math.hypot(
-                    abs(angle) * radius,
-                    *(
-                        (p1[k] - p0[k])
-                        for k in range(self.n)
-                        if k not in (i, j) and not self.rotary[k]
-                    ),
-                )
+                length = math.hypot(abs(angle) * radius, *(
+                    (p1[k] - p0[k]) for k in range(self.n) if k not in (i, j)
+                    and not self.rotary[k]))
                 count = max(count, self._limit(length / self.opt.max_segment, "arc"))
             f = np.arange(1, count + 1, dtype=np.float64) / count
             rows = arcs.arc_points(p0, p1, (i, j), center, angle, f)
             self._emit(rows.ravel().tolist(), count, KIND_ARC_CHORD, ln, KIND_ARC_CHORD)
-        self._add_motion(
-            Block(
-                idx,
-                first,
-                count,
-                EVENT_MOTION,
-                self.incremental,
-                s,
-                False,
-                self.offset_t,
-                replace=self.opt.arcs == "linearize",
-                arc=info,
-                inverse_time=inv,
-                feed=self.feed,
-            )
-        )
+        self._add_motion(Block(idx, first, count, EVENT_MOTION, self.incremental, s, False,
+                                 self.offset_t, replace=self.opt.arcs == "linearize", arc=info,
+                                 inverse_time=inv, feed=self.feed))
         self.pos = t
 
-    def _cycle(
-        self, idx: int, ln: int, axis_words: dict[int, float], vals: dict[str, float], _slow: bool
-    ) -> None:
+    def _cycle(self, idx: int, ln: int, axis_words: dict[int, float], vals: dict[str, float],
+               _slow: bool) -> None:
         names = {170: ("X", "Y", "Z"), 180: ("Z", "X", "Y"), 190: ("Y", "Z", "X")}
         _ha, _hb, dr = names[self.plane]
         for k in axis_words:
             if self.rotary[k]:
                 raise GcodeError(f"cannot put an {self.axes[k]} in canned cycle", line=ln)
         if dr not in self.index:
-            raise GcodeError(
-                f"canned cycle drills along {dr}, but the machine has no {dr}", line=ln
-            )
+            raise GcodeError(f"canned cycle drills along {dr}, but the machine has no {dr}",
+                             line=ln)
         d = self.index[dr]
         self._need_feed(ln, "F" in vals, "canned cycle")
         if self.motion == 840 and self.plane != 170:
             raise UnsupportedGcodeError(
                 "G84 outside G17: LinuxCNC 2.9's interpreter feeds another axis than the "
                 "plane's drill axis (tests/interp/g84), so its motion is not predictable",
-                line=ln,
-            )
+                line=ln)
         if self.motion == 870:
             raise UnsupportedGcodeError("G87 back boring is not supported", line=ln)
         s = self.scale
@@ -973,27 +798,8 @@ class Interpreter:
         pos[d] = retract if reps else pos[d]
         if reps:
             self._emit(rows, reps, KIND_HOLE, ln, KIND_HOLE)
-        info = CycleInfo(
-            d,
-            self.cycle_r,
-            self.cycle_z,
-            self.retract_to_r,
-            abs(retract - r_level) < 1e-12,
-            reps,
-            starts_il,
-        )
-        self._add_motion(
-            Block(
-                idx,
-                first,
-                reps,
-                EVENT_MOTION,
-                self.incremental,
-                s,
-                False,
-                self.offset_t,
-                cycle=info,
-                feed=self.feed,
-            )
-        )
+        info = CycleInfo(d, self.cycle_r, self.cycle_z, self.retract_to_r,
+                         abs(retract - r_level) < 1e-12, reps, starts_il)
+        self._add_motion(Block(idx, first, reps, EVENT_MOTION, self.incremental, s, False,
+                                 self.offset_t, cycle=info, feed=self.feed))
         self.pos = pos

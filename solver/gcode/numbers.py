@@ -14,7 +14,7 @@ def decimals_of(number: str) -> int:
     dot = number.find(".")
     if dot < 0:
         return 0
-    return sum(1 for ch in number[dot + 1 :] if ch.isdigit())
+    return sum(1 for ch in number[dot + 1:] if ch.isdigit())
 
 
 def parse_number(number: str) -> float:

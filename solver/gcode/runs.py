@@ -37,13 +37,12 @@ _MAX_UNITS = 10**15  #: corrected numbers of more resolution units go line by li
 _BLANK_BYTE = np.zeros(256, dtype=bool)
 _BLANK_BYTE[[ord(" "), ord("\t")]] = True
 _DIGIT_BYTE = np.zeros(256, dtype=bool)
-_DIGIT_BYTE[ord("0") : ord("9") + 1] = True
+_DIGIT_BYTE[ord("0"):ord("9") + 1] = True
 _NONNUM_END = np.zeros(256, dtype=bool)  #: bytes between a number and the next word or line end
 _NONNUM_END[[ord(" "), ord("\t"), ord("\r")]] = True
 #: "0000".."9999" as rows of 4 ASCII digits
-_DIGITS4 = np.frombuffer(
-    "".join(f"{i:04d}" for i in range(10000)).encode("ascii"), dtype=np.uint8
-).reshape(10000, 4)
+_DIGITS4 = np.frombuffer("".join(f"{i:04d}" for i in range(10000)).encode("ascii"),
+                         dtype=np.uint8).reshape(10000, 4)
 #: bytes per formatted number: blank and letter of an inserted word, sign, digits, point
 _W = 20
 
@@ -61,9 +60,9 @@ class RunInfo:
     t1: int
 
 
-def parse_run(
-    scan: TextScan, i0: int, i1: int, axes: tuple[str, ...], start_motion: int, start_feed: float
-) -> tuple[RunInfo, np.ndarray, np.ndarray, np.ndarray] | np.ndarray:
+def parse_run(scan: TextScan, i0: int, i1: int, axes: tuple[str, ...], start_motion: int,
+              start_feed: float
+              ) -> tuple[RunInfo, np.ndarray, np.ndarray, np.ndarray] | np.ndarray:
     """Words of the simple lines i0..i1 (0-based, end excluded), motion code (0 / 10) and feed
     of each line; or the (sorted, absolute) lines that must go line by line instead (a value
     beyond MAX_ABS_VALUE, as the line path reports; or a number with two points)."""
@@ -76,14 +75,14 @@ def parse_run(
     motion = np.full(k, -1, dtype=np.int64)
     feed = np.full(k, np.nan)
     raw = scan.raw
-    bounds = scan.starts[i0 : i1 + 1 : _CHUNK_LINES].tolist()
+    bounds = scan.starts[i0:i1 + 1:_CHUNK_LINES].tolist()
     if bounds[-1] != int(scan.starts[i1]):
         bounds.append(int(scan.starts[i1]))
     tb = scan.token_index(bounds)
     r0 = 0
     for c in range(len(bounds) - 1):
         s, e = bounds[c], bounds[c + 1]
-        codes = scan.tok_code[tb[c] : tb[c + 1]]
+        codes = scan.tok_code[tb[c]:tb[c + 1]]
         is_lf = codes == C_LF
         row = np.cumsum(is_lf) - is_lf + r0
         letter = ~is_lf
@@ -139,9 +138,8 @@ def _forward_fill(values: np.ndarray, mask: np.ndarray, initial: float) -> np.nd
     return np.where(idx >= 0, values[np.maximum(idx, 0)], initial)
 
 
-def run_positions(
-    words: RunInfo, start: np.ndarray, scale: np.ndarray, offset: np.ndarray, incremental: bool
-) -> np.ndarray:
+def run_positions(words: RunInfo, start: np.ndarray, scale: np.ndarray, offset: np.ndarray,
+                  incremental: bool) -> np.ndarray:
     """(k, n) machine positions of a run from `start` (n,), per-axis `scale` (mm per unit)."""
     assert words.values is not None
     k, n = words.values.shape
@@ -241,7 +239,7 @@ def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
     n = w.n
     res = np.array([w._res(i, b) for i in range(n)])
     scale = np.array([w._s(i, b) for i in range(n)])
-    unit = 10.0**-res
+    unit = 10.0 ** -res
     prev = np.asarray(w._prev(b), dtype=np.float64)
     applied0 = np.asarray(w.applied)
     col_of = np.full(16, -1, dtype=np.int64)
@@ -264,7 +262,7 @@ def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
 
     def written(r0: int, r1: int) -> np.ndarray:
         """The values rows r0..r1 of the run get written (G91: the totals from t0), (r, n)."""
-        x = d.positions[b.first + r0 : b.first + r1]
+        x = d.positions[b.first + r0:b.first + r1]
         cc = corr[r0:r1]
         if b.incremental:
             out: np.ndarray = np.round(((x + cc) / scale - t0) / unit) * unit
@@ -283,7 +281,7 @@ def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
         if _too_many_decimals(scan.buf, wd, res):
             return None
         present = info.present[r0:r1]
-        v = d.positions[b.first + r0 : b.first + r1] if info.values is None else info.values[r0:r1]
+        v = d.positions[b.first + r0:b.first + r1] if info.values is None else info.values[r0:r1]
         rows = written(r0, r1)
         prev_rows = np.vstack([firsts[c][None, :], rows[:-1]])
         if b.incremental:
@@ -326,19 +324,9 @@ def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
     return True
 
 
-def _chunk_text(
-    scan: TextScan,
-    i0: int,
-    r0: int,
-    a: int,
-    z: int,
-    wd: _Words,
-    changed: np.ndarray,
-    inserted: np.ndarray,
-    units: np.ndarray,
-    res: np.ndarray,
-    letters: np.ndarray,
-) -> bytes:
+def _chunk_text(scan: TextScan, i0: int, r0: int, a: int, z: int, wd: _Words,
+                changed: np.ndarray, inserted: np.ndarray, units: np.ndarray, res: np.ndarray,
+                letters: np.ndarray) -> bytes:
     """Bytes a..z of the text (rows r0.. of the run from line i0, endings included; `changed`,
     `inserted`, `units` are those rows') with changed words renumbered and words inserted."""
     n = changed.shape[1]
@@ -397,15 +385,9 @@ def _chunk_text(
     return _splice_numpy(buf[a:z], p - a, q - a, mat, start)
 
 
-def _format(
-    units: np.ndarray,
-    res: np.ndarray,
-    res_values: list[int],
-    plus: np.ndarray,
-    lead: np.ndarray,
-    pre_letter: np.ndarray,
-    pre_blank: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+def _format(units: np.ndarray, res: np.ndarray, res_values: list[int], plus: np.ndarray,
+            lead: np.ndarray, pre_letter: np.ndarray,
+            pre_blank: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(E, _W) uint8 rows holding, right-aligned from column `start`, each number `units` *
     10**-res with `res` decimals (an explicit `+` where `plus`, no `0` before the point where
     `lead`, as format_number keeps the style), after the blank and letter of an inserted word
@@ -419,19 +401,19 @@ def _format(
         sel = None if len(res_values) == 1 else np.flatnonzero(res == rv)
         asel = a if sel is None else a[sel]
         block = mat if sel is None else np.empty((len(sel), _W), dtype=np.uint8)
-        ip, fp = np.divmod(asel, 10**rv)
+        ip, fp = np.divmod(asel, 10 ** rv)
         # Fraction: rv digits at the end; point before it; integer digits before the point.
         dot = _W - rv - 1
-        block[:, _W - 4 :] = _DIGITS4[fp % 10000]
+        block[:, _W - 4:] = _DIGITS4[fp % 10000]
         if rv > 4:
-            block[:, dot + 1 : _W - 4] = _DIGITS4[fp // 10000 % 10000][:, 8 - rv :]
+            block[:, dot + 1:_W - 4] = _DIGITS4[fp // 10000 % 10000][:, 8 - rv:]
         block[:, dot] = ord(".")
-        block[:, dot - 4 : dot] = _DIGITS4[ip % 10000]
+        block[:, dot - 4:dot] = _DIGITS4[ip % 10000]
         top = int(ip.max()) if len(ip) else 0
         if top >= 10**4:
-            block[:, dot - 8 : dot - 4] = _DIGITS4[ip // 10000 % 10000]
+            block[:, dot - 8:dot - 4] = _DIGITS4[ip // 10000 % 10000]
         if top >= 10**8:
-            block[:, dot - 12 : dot - 8] = _DIGITS4[ip // 100000000 % 10000]
+            block[:, dot - 12:dot - 8] = _DIGITS4[ip // 100000000 % 10000]
         nd = np.ones(len(ip), dtype=np.int64)
         for t in range(1, 12):
             if top < 10**t:
@@ -456,9 +438,8 @@ def _format(
     return mat, start
 
 
-def _splice_numpy(
-    region: np.ndarray, p: np.ndarray, q: np.ndarray, mat: np.ndarray, start: np.ndarray
-) -> bytes:
+def _splice_numpy(region: np.ndarray, p: np.ndarray, q: np.ndarray, mat: np.ndarray,
+            start: np.ndarray) -> bytes:
     """`region` with bytes p[j]..q[j] (sorted, relative) replaced by row j of `mat` from
     column `start[j]`."""
     e = len(p)

@@ -63,7 +63,7 @@ def _class_table(axes: tuple[str, ...]) -> np.ndarray:
     t[ord(" ")] = t[ord("\t")] = C_BLANK
     t[ord("\r")] = C_CR
     t[ord("\n")] = C_LF
-    t[ord("0") : ord("9") + 1] = C_DIGIT
+    t[ord("0"):ord("9") + 1] = C_DIGIT
     t[ord(".")] = C_DOT
     t[ord("+")] = t[ord("-")] = C_SIGN
     for ch, c in (("N", C_N), ("G", C_G), ("F", C_F)):
@@ -154,15 +154,15 @@ class TextScan:
         block = 1 << 22  # (no text-sized temporary)
         # The arrays kept are filled in place, counted first: parts collected and concatenated
         # would leave their total (tens of MB at 10^6 lines) as freed but unreturned heap.
-        n_nl = sum(int(np.count_nonzero(buf[i : i + block] == 10)) for i in range(0, n, block))
+        n_nl = sum(int(np.count_nonzero(buf[i:i + block] == 10)) for i in range(0, n, block))
         ends_nl = n > 0 and self.raw[-1] == 10
         lines = n_nl + (0 if n == 0 or ends_nl else 1)
         starts = np.empty(lines + 1, dtype=np.int64)
         starts[0] = 0
         at = 1
         for i in range(0, n, block):
-            nl = np.flatnonzero(buf[i : i + block] == 10)
-            starts[at : at + len(nl)] = nl + (i + 1)
+            nl = np.flatnonzero(buf[i:i + block] == 10)
+            starts[at:at + len(nl)] = nl + (i + 1)
             at += len(nl)
         starts[-1] = n
         self.starts = starts
@@ -174,7 +174,7 @@ class TextScan:
         # (counted as what is left when every other byte is deleted)
         others = bytes(np.flatnonzero(~is_tok).astype(np.uint8))
         raw = self.raw
-        n_tok = sum(len(raw[i : i + block].translate(None, others)) for i in range(0, n, block))
+        n_tok = sum(len(raw[i:i + block].translate(None, others)) for i in range(0, n, block))
         n_tok += (1 if lines and not ends_nl else 0) + 1
         self.tok_pos = np.empty(n_tok, dtype=np.int32 if n < 2**31 - 1 else np.int64)
         self.tok_code = np.empty(n_tok, dtype=np.uint8)
@@ -188,8 +188,8 @@ class TextScan:
             z = int(starts[lz])
             ok, tp, seq = self._chunk(a, z, starts[la:lz] - a, final=z == n and not ends_nl)
             simple[la:lz] = ok
-            self.tok_pos[at : at + len(tp)] = tp
-            self.tok_code[at : at + len(seq)] = seq
+            self.tok_pos[at:at + len(tp)] = tp
+            self.tok_code[at:at + len(seq)] = seq
             at += len(tp)
             la = lz
         if at != n_tok - 1:
@@ -214,7 +214,8 @@ class TextScan:
     def token_index(self, offsets: list[int]) -> list[int]:
         """Index of the first token at or after each (sorted) text offset."""
         # (in the tokens' dtype: searchsorted would convert all tokens to the offsets' one)
-        return np.searchsorted(self.tok_pos, np.asarray(offsets, dtype=self.tok_pos.dtype)).tolist()
+        return np.searchsorted(self.tok_pos, np.asarray(offsets, dtype=self.tok_pos.dtype)
+                               ).tolist()
 
     def multi_dot_lines(self, i0: int, i1: int) -> np.ndarray:
         """Lines of i0..i1 with a word whose number has two points (`X1.2.3`), absolute."""
@@ -229,9 +230,8 @@ class TextScan:
         dots = np.add.reduceat((self.buf[s:e] == ord(".")).astype(np.int64), tp.astype(np.int64))
         return np.unique(row[~is_lf & (dots > 1)]) + i0
 
-    def _chunk(
-        self, a: int, z: int, ls: np.ndarray, final: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _chunk(self, a: int, z: int, ls: np.ndarray,
+               final: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Simple-line flags of the lines starting at `ls` (offsets from `a`) in bytes a..z,
         and the chunk's tokens (absolute offsets, classes)."""
         cb = self.buf[a:z]
@@ -242,7 +242,7 @@ class TextScan:
         padded[-1] = C_LF
         cx = padded[:-1]
         cx[0] = C_LF
-        cx[1 : m + 1] = np.frombuffer(self.raw[a:z].translate(self._cls_bytes), dtype=np.uint8)
+        cx[1:m + 1] = np.frombuffer(self.raw[a:z].translate(self._cls_bytes), dtype=np.uint8)
         if final:
             cx[-1] = C_LF
         pv = np.left_shift(cx[:-1], 4)
@@ -276,7 +276,6 @@ class TextScan:
 
         def nxt_line(k: np.ndarray) -> np.ndarray:  # line after a line feed, line of a letter
             return np.searchsorted(lf_at, k, side="right") - 1
-
         # Letter order per line: N? G? axes+ F? (and line feed after an axis or F only).
         ov = np.take(_ORDER, (seq[:-1] << 4) | seq[1:])
         hit = ov != O_OK
@@ -378,8 +377,8 @@ class Lines(Sequence[str]):
             i += len(self)
         if not 0 <= i < len(self):
             raise IndexError(i)
-        line = self._text[self._starts[i] : self._starts[i + 1]]
+        line = self._text[self._starts[i]:self._starts[i + 1]]
         cut = 2 if line.endswith("\r\n") else 1 if line.endswith("\n") else 0
         if self._endings:
-            return line[len(line) - cut :]
-        return line[: len(line) - cut]
+            return line[len(line) - cut:]
+        return line[:len(line) - cut]

@@ -38,11 +38,11 @@ _TOKEN_RE = re.compile(
 
 #: An O-word line (`o100 sub`, `o<name> call`, `O[#1] ...`), after an optional N word.
 OWORD_RE = re.compile(
-    r"[ \t]*/?[ \t]*(?:[Nn][ \t]*\d+(?:\.\d*)?[ \t]*)?[Oo][ \t]*(?:<|\d|\[|#)", re.A
-)
+    r"[ \t]*/?[ \t]*(?:[Nn][ \t]*\d+(?:\.\d*)?[ \t]*)?[Oo][ \t]*(?:<|\d|\[|#)", re.A)
 
 #: A pure parameter assignment `#1 = ...` / `#<name> = ...` (no motion on the line).
-ASSIGN_RE = re.compile(r"[ \t]*/?[ \t]*#[ \t]*(?:<(?P<name>[^>]*)>|(?P<num>\d+))[ \t]*=", re.A)
+ASSIGN_RE = re.compile(
+    r"[ \t]*/?[ \t]*#[ \t]*(?:<(?P<name>[^>]*)>|(?P<num>\d+))[ \t]*=", re.A)
 
 PERCENT_RE = re.compile(r"[ \t]*%")
 
@@ -124,8 +124,7 @@ def tokenize_line(text: str, line: int) -> TokenizedLine:
             continue
         if ch in "@^":
             raise UnsupportedGcodeError(
-                f"polar coordinate word {ch!r} is not supported", line=line, column=col + 1
-            )
+                f"polar coordinate word {ch!r} is not supported", line=line, column=col + 1)
         if ch.isalpha():
             raise GcodeError(f"letter '{ch}' without a number", line=line, column=col + 1)
         raise GcodeError(f"unexpected character {ch!r}", line=line, column=col + 1)

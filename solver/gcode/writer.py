@@ -152,7 +152,7 @@ class Writer:
                 continue
             if b.count == 0:
                 continue
-            rows = c[b.first : b.first + b.count]
+            rows = c[b.first:b.first + b.count]
             if b.cycle is None and self._unchanged(b, rows):
                 continue  # nothing to change: the line is copied byte for byte
             if b.run is not None:
@@ -188,27 +188,18 @@ class Writer:
         out = []
         at = 0
         for i0, i1, new in events:
-            out.append(text[starts[at] : starts[i0]])
+            out.append(text[starts[at]:starts[i0]])
             out.append(new)
             at = i1
-        out.append(text[starts[at] :])
+        out.append(text[starts[at]:])
         return "".join(out)
 
     def _run_by_lines(self, b: Block, rows: np.ndarray) -> None:
         """A run the vectorized writer declined: each of its lines as its own block."""
         for r in range(b.count):
-            one = Block(
-                b.index + r,
-                b.first + r,
-                1,
-                b.event,
-                b.incremental,
-                b.scale,
-                False,
-                b.offset,
-                start=b.start if r == 0 else None,
-            )
-            if not self._unchanged(one, rows[r : r + 1]):
+            one = Block(b.index + r, b.first + r, 1, b.event, b.incremental, b.scale, False,
+                        b.offset, start=b.start if r == 0 else None)
+            if not self._unchanged(one, rows[r:r + 1]):
                 self._in_place(one, rows[r])
 
     def _unchanged(self, b: Block, rows: np.ndarray) -> bool:
@@ -223,15 +214,8 @@ class Writer:
         return not (rows - base).any()
 
     # ------------------------------------------------------------ plain motions
-    def _axis_edits(
-        self,
-        b: Block,
-        text: str,
-        words: list[Word],
-        target_c: np.ndarray,
-        edit: _LineEdit,
-        skip: frozenset[int] = frozenset(),
-    ) -> list[float]:
+    def _axis_edits(self, b: Block, text: str, words: list[Word], target_c: np.ndarray,
+                    edit: _LineEdit, skip: frozenset[int] = frozenset()) -> list[float]:
         """Correct or insert the axis words of one point; returns the new `applied`."""
         axes = self.d.axes
         row = self.d.positions[b.first + b.count - 1] if b.count else self._prev(b)
@@ -252,7 +236,7 @@ class Writer:
                 v = w.value
                 dec = max(decimals_of(w.number), res)
                 new = round_to(self._word_value(i, b, v, ci, self.applied[i]), dec)
-                if abs(new - v) < 0.5 * 10.0**-dec:
+                if abs(new - v) < 0.5 * 10.0 ** -dec:
                     new = v  # rounds to the written number: keep the text
                 else:
                     edit.replace(w.num_start, w.end, format_number(new, dec, w.number))
@@ -270,7 +254,7 @@ class Writer:
                     v = (row[i] - b.offset[i]) / s
                     actual = v + (self.applied[i] - self.drift[i]) / s
                 new = round_to(self._word_value(i, b, v, ci, self.applied[i]), res)
-                if abs(new - actual) < 0.5 * 10.0**-res:
+                if abs(new - actual) < 0.5 * 10.0 ** -res:
                     continue
                 letter = a.lower() if lower else a
                 inserts.append(f"{sep}{letter}{format_number(new, res)}")
@@ -296,15 +280,8 @@ class Writer:
             self.new_lines[b.index] = new
 
     # ---------------------------------------------------------------- kept arcs
-    def _keep_arc(
-        self,
-        b: Block,
-        text: str,
-        words: list[Word],
-        edit: _LineEdit,
-        prev_applied: list[float],
-        new_applied: list[float],
-    ) -> None:
+    def _keep_arc(self, b: Block, text: str, words: list[Word], edit: _LineEdit,
+                  prev_applied: list[float], new_applied: list[float]) -> None:
         arc = b.arc
         assert arc is not None
         i, j = arc.plane
@@ -328,7 +305,7 @@ class Writer:
             r = arc.r_sign * math.hypot(start[0] - center[0], start[1] - center[1]) / s
             rw = by_letter["R"]
             dec = max(decimals_of(rw.number), res)
-            if abs(round_to(r, dec) - rw.value) >= 0.5 * 10.0**-dec:
+            if abs(round_to(r, dec) - rw.value) >= 0.5 * 10.0 ** -dec:
                 edit.replace(rw.num_start, rw.end, format_number(r, dec, rw.number))
         else:
             lower, sep = self._style(text, words, max(x.end for x in words))
@@ -341,27 +318,18 @@ class Writer:
                 w = by_letter.get(letter)
                 if w is not None:
                     dec = max(decimals_of(w.number), res)
-                    if abs(round_to(val, dec) - w.value) >= 0.5 * 10.0**-dec:
+                    if abs(round_to(val, dec) - w.value) >= 0.5 * 10.0 ** -dec:
                         edit.replace(w.num_start, w.end, format_number(val, dec, w.number))
                 elif abs(round_to(val, res)) > 0:
                     pos = max(x.end for x in words)
-                    edit.replace(
-                        pos,
-                        pos,
-                        f"{sep}{letter.lower() if lower else letter}{format_number(val, res)}",
-                    )
+                    edit.replace(pos, pos, f"{sep}{letter.lower() if lower else letter}"
+                                 f"{format_number(val, res)}")
         # Deviation of the kept arc from the nominal arc moved by the interpolated correction.
         nominal_angle = arcs.sweep((p0[i], p0[j]), (p1[i], p1[j]), arc.center, arc.cw, arc.turns)
         angle = arcs.sweep(start, end, center, arc.cw, arc.turns)
         f = np.linspace(0.0, 1.0, 33)
-        nom = arcs.arc_points(
-            np.asarray(p0, dtype=float),
-            np.asarray(p1, dtype=float),
-            (i, j),
-            arc.center,
-            nominal_angle,
-            f,
-        )
+        nom = arcs.arc_points(np.asarray(p0, dtype=float), np.asarray(p1, dtype=float),
+                              (i, j), arc.center, nominal_angle, f)
         kept = arcs.arc_points(np.asarray(p0) + a0, np.asarray(p1) + a1, (i, j), center, angle, f)
         want = nom + a0[None, :] + f[:, None] * (a1 - a0)[None, :]
         lin = [k for k in range(self.n) if not self.rotary[k]]
@@ -378,12 +346,9 @@ class Writer:
         prev = self._prev(b)
         orig_dec = [decimals_of(w.number) for w in words if w.letter in "XYZABC"]
         # Axes that move nominally in this block, or whose correction changes.
-        rows_p = pos[b.first : b.first + b.count]
-        moving = [
-            i
-            for i in range(self.n)
-            if (rows_p[:, i] != prev[i]).any() or (rows_c[:, i] != self.applied[i]).any()
-        ]
+        rows_p = pos[b.first:b.first + b.count]
+        moving = [i for i in range(self.n)
+                  if (rows_p[:, i] != prev[i]).any() or (rows_c[:, i] != self.applied[i]).any()]
         if b.arc is not None:
             for k in b.arc.plane:
                 if k not in moving:
@@ -450,11 +415,8 @@ class Writer:
             out.append(f"{g1}{piece}{extra}")
         self.result.changed_lines += 1
         self.result.added_lines += len(out) - 1
-        self.new_lines[b.index] = (
-            self.eol.join(out)
-            if self.d.endings[b.index] == ""
-            else (self.d.endings[b.index].join(out))
-        )
+        self.new_lines[b.index] = self.eol.join(out) if self.d.endings[b.index] == "" else (
+            self.d.endings[b.index].join(out))
 
     # ------------------------------------------------------------ canned cycles
     def _cycle(self, b: Block, rows: np.ndarray) -> None:
@@ -465,22 +427,13 @@ class Writer:
         if any(abs(float(c[i]) - self.applied[i]) >= 0.5e-4 for c in rows for i in rot):
             raise UnsupportedGcodeError(
                 "a canned cycle cannot take a rotary-axis correction (rotary words are not "
-                "allowed in canned cycles)",
-                line=line,
-            )
+                "allowed in canned cycles)", line=line)
         if b.count > 1 and self._repeats_differ(b, rows):
             self._cycle_unrolled(b, rows)
             return
         scan = self.d.scan
-        if (
-            FAST_CYCLES
-            and b.count == 1
-            and not cy.starts_il
-            and not b.incremental
-            and not b.g53
-            and scan is not None
-            and scan.simple[b.index]
-        ):
+        if (FAST_CYCLES and b.count == 1 and not cy.starts_il and not b.incremental
+                and not b.g53 and scan is not None and scan.simple[b.index]):
             text = self.d.contents[b.index]
             new = self._cycle_simple(b, rows[0].tolist(), text)
             if new != text:
@@ -503,7 +456,7 @@ class Writer:
         applied = self.applied
         s = b.scale
         res = DECIMALS_INCH if s != 1.0 else DECIMALS_MM
-        half = 0.5 * 10.0**-res
+        half = 0.5 * 10.0 ** -res
         found: dict[str, re.Match[str]] = {}
         last: re.Match[str] | None = None
         lower = False
@@ -533,7 +486,7 @@ class Writer:
                 v = float(num)
                 dec = max(decimals_of(num), res)
                 new = round_to(v + (ci - drift[i]) / s, dec)
-                if abs(new - v) < 0.5 * 10.0**-dec:
+                if abs(new - v) < 0.5 * 10.0 ** -dec:
                     new = v
                 else:
                     edits.append((mw.start(2), mw.end(), format_number(new, dec, num)))
@@ -568,7 +521,7 @@ class Writer:
             v = float(num)
             dec = max(decimals_of(num), res)
             new_z = round_to(z_want, dec)
-            if abs(new_z - v) < 0.5 * 10.0**-dec:
+            if abs(new_z - v) < 0.5 * 10.0 ** -dec:
                 new_z = v
             else:
                 edits.append((mz.start(2), mz.end(), format_number(new_z, dec, num)))
@@ -577,9 +530,8 @@ class Writer:
             if _sticky_holds(z_want, new_z, cy.z_word + self.z_delta, half):
                 new_z = cy.z_word + self.z_delta
             else:
-                inserts.append(
-                    f"{sep}{dletter.lower() if lower else dletter}{format_number(new_z, res)}"
-                )
+                inserts.append(f"{sep}{dletter.lower() if lower else dletter}"
+                               f"{format_number(new_z, res)}")
                 self.result.inserted_words += 1
         self.r_delta = new_r - cy.r_word
         self.z_delta = new_z - cy.z_word
@@ -628,26 +580,18 @@ class Writer:
         cut = lw.start
         while cut > 0 and text[cut - 1] in " \t":
             cut -= 1
-        first_text = text[:cut] + text[lw.end :]
+        first_text = text[:cut] + text[lw.end:]
         dletter = self.d.axes[cy.drill]
         hole = [w for w in words if w.letter in "XYZABC" and w.letter != dletter]
         if not hole:
             hole = [w for w in words if w.letter == dletter]
-        cont = " ".join(text[w.start : w.end] for w in hole)
+        cont = " ".join(text[w.start:w.end] for w in hole)
         outs = []
         for r in range(b.count):
-            one = CycleInfo(
-                cy.drill,
-                cy.r_word,
-                cy.z_word,
-                cy.retract_to_r,
-                cy.retract_level_is_r,
-                1,
-                cy.starts_il and r == 0,
-            )
-            sub = Block(
-                b.index, b.first + r, 1, b.event, b.incremental, b.scale, False, b.offset, cycle=one
-            )
+            one = CycleInfo(cy.drill, cy.r_word, cy.z_word, cy.retract_to_r,
+                            cy.retract_level_is_r, 1, cy.starts_il and r == 0)
+            sub = Block(b.index, b.first + r, 1, b.event, b.incremental, b.scale, False,
+                        b.offset, cycle=one)
             t = first_text if r == 0 else cont
             outs.append(self._cycle_text(sub, rows[r], t, tokenize_line(t, b.index + 1).words))
         eol = self.d.endings[b.index] or self.eol
@@ -680,21 +624,19 @@ class Writer:
         lower, sep = self._style(text, words, anchor)
         dletter = self.d.axes[d]
         written: dict[str, float] = {}
-        for letter, want, nominal, delta in (
-            ("R", r_want, cy.r_word, self.r_delta),
-            (dletter, z_want, cy.z_word, self.z_delta),
-        ):
+        for letter, want, nominal, delta in (("R", r_want, cy.r_word, self.r_delta),
+                                             (dletter, z_want, cy.z_word, self.z_delta)):
             w = by_letter.get(letter)
             if w is not None:
                 dec = max(decimals_of(w.number), res)
                 new = round_to(want, dec)
-                if abs(new - w.value) < 0.5 * 10.0**-dec:
+                if abs(new - w.value) < 0.5 * 10.0 ** -dec:
                     new = w.value
                 else:
                     edit.replace(w.num_start, w.end, format_number(new, dec, w.number))
             else:
                 new = round_to(want, res)
-                if _sticky_holds(want, new, nominal + delta, 0.5 * 10.0**-res):
+                if _sticky_holds(want, new, nominal + delta, 0.5 * 10.0 ** -res):
                     new = nominal + delta
                 else:
                     shown = letter.lower() if lower else letter
@@ -728,8 +670,7 @@ def write_program(data: ProgramData, corrections: np.ndarray) -> WriteResult:
     c = np.asarray(corrections, dtype=np.float64)
     if c.shape != data.positions.shape:
         raise GcodeError(
-            f"corrections have shape {c.shape}, expected {data.positions.shape} (points, axes)"
-        )
+            f"corrections have shape {c.shape}, expected {data.positions.shape} (points, axes)")
     if not np.isfinite(c).all():
         raise GcodeError("corrections contain NaN or infinity")
     return Writer(data, c).run()
