@@ -38,6 +38,7 @@ import numpy as np
 from solver.errors import OptionsError
 from solver.lp.direction import StepRules
 from solver.lp.window import PathData, PointsResult
+from solver.threads import default_threads
 
 HELLO = b"vecomp-lp-worker 1\n"
 _LEN = struct.Struct("<Q")
@@ -50,7 +51,8 @@ BATCH_POINTS = 2000
 
 
 def default_processes() -> int:
-    """VECOMP_LP_PROCESSES (0 = none), else 1 where there are two CPUs or more."""
+    """VECOMP_LP_PROCESSES (0 = none), else 1 where the core may use two threads or more
+    (`default_threads()`: VECOMP_LP_THREADS=1 asks for one core, and gets no worker)."""
     env = os.environ.get("VECOMP_LP_PROCESSES", "").strip()
     if env:
         try:
@@ -60,7 +62,7 @@ def default_processes() -> int:
         if value < 0:
             raise OptionsError(f"VECOMP_LP_PROCESSES must be >= 0, got {value}")
         return value
-    return 1 if (os.cpu_count() or 1) >= 2 else 0
+    return 1 if default_threads() >= 2 else 0
 
 
 def local_window(

@@ -198,6 +198,11 @@ def test_small_rounds_and_no_workers_stay_local(rounds: list[Any]) -> None:
 
 
 def test_processes_setting(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("VECOMP_LP_PROCESSES", raising=False)
+    monkeypatch.setenv("VECOMP_LP_THREADS", "1")  # one core asked for: no worker beside it
+    assert remote.default_processes() == 0
+    monkeypatch.setenv("VECOMP_LP_THREADS", "2")
+    assert remote.default_processes() == 1
     monkeypatch.setenv("VECOMP_LP_PROCESSES", "0")
     assert remote.default_processes() == 0
     monkeypatch.setenv("VECOMP_LP_PROCESSES", "2")
