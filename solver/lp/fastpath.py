@@ -420,6 +420,9 @@ class Factorization:
     # solution there, (N, n) int8: the next solve tries them first (`best_basic_from`)
     basis: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=np.int8))
     signs: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=np.int8))
+    # (code, sorted members) of every row pattern (`_pattern_groups`): every solve splits its
+    # points by them, and a stable argsort of 10^6 patterns costs ~70 ms each time
+    groups: list[tuple[int, np.ndarray]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         N, _, n = self.A.shape
@@ -454,9 +457,10 @@ def factorize(
         pattern[s : s + CHUNK] = (np.any(A[s : s + CHUNK] != 0, axis=2) * bits).sum(axis=1)
 
     thread_map(row_pattern, range(0, N, CHUNK))
+    groups = _pattern_groups(pattern)
     tasks = [
         (rows, members[start : start + CHUNK])
-        for code, members in _pattern_groups(pattern)
+        for code, members in groups
         if (rows := _pattern_rows(code, m)).size  # no row: nothing reachable, rank 0
         for start in range(0, members.size, CHUNK)
     ]
@@ -503,7 +507,7 @@ def factorize(
         selected = np.zeros(0, dtype=bool)
     E = ReducedRows(A, S, pattern, idx, rhs_map)
     return Factorization(A, S, w, float(rank_tol), float(sigma_floor), pattern, rank, E,
-                         rhs_map, ysc_all, selected)  # fmt: skip
+                         rhs_map, ysc_all, selected, groups=groups)  # fmt: skip
 
 
 def _pattern_groups(pattern: np.ndarray) -> list[tuple[int, np.ndarray]]:
@@ -580,7 +584,7 @@ def solve_factored(
     is_special[fac.special] = True
     # batches (points, rows or rank, kind), solved side by side
     jobs: list[tuple[np.ndarray, np.ndarray | int, bool]] = []
-    for code, members in _pattern_groups(fac.pattern):
+    for code, members in fac.groups or _pattern_groups(fac.pattern):
         rows = _pattern_rows(code, m)
         if rows.size == 0:
             continue
