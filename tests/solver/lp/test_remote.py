@@ -263,3 +263,32 @@ def test_nothing_but_messages_reach_the_workers_stdout() -> None:
     (answer,) = _answers(done.stdout)
     assert answer[0] == "ok" and answer[1] == []
     assert b"noise from print" in done.stderr and b"noise from fd 1" in done.stderr
+
+
+def test_concurrent_programs_share_one_worker_safely(
+    machine: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # two compensations at once (a server's requests): one round holds the worker, the other
+    # runs on the caller's threads; both give the program computed alone
+    from concurrent.futures import ThreadPoolExecutor
+
+    remote.stop()
+    alone = _compensated(machine)
+    _started(1)
+    monkeypatch.setattr(remote, "REMOTE_MIN_POINTS", 0)
+    monkeypatch.setattr(remote, "BATCH_POINTS", 300)
+    shared: list[int] = []
+    real = remote.map_windows
+
+    def counted(*args: Any) -> Any:
+        shared.append(len(remote._BUSY))  # (which round got the worker depends on timing)
+        return real(*args)
+
+    monkeypatch.setattr(remote, "map_windows", counted)
+    try:
+        with ThreadPoolExecutor(2) as pool:
+            outs = list(pool.map(lambda _: _compensated(machine), range(2)))
+    finally:
+        remote.stop()
+    assert outs == [alone, alone]
+    assert len(shared) >= 4 and not remote._BUSY  # both programs' rounds ran, all released
