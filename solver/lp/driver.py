@@ -399,10 +399,7 @@ def _repair(
         # that no other window of the round writes: they are solved side by side (on threads,
         # and in the worker processes of `remote` when they are running) and applied in
         # order, with the same result as one by one.
-        results = remote.map_windows(
-            lambda ab: _solve_window(data, delta, backend, ab[0], ab[1]),
-            windows, threads, data, delta, backend, _map_windows,
-        )  # fmt: skip
+        results = remote.map_windows(windows, threads, data, delta, backend, _map_windows)
         for (a, b), r in zip(windows, results, strict=True):
             full = a == 0 and b == N
             in_window = pending[(pending >= a - 1) & (pending < b)]

@@ -238,12 +238,6 @@ def stop() -> None:
 atexit.register(stop)
 
 
-def peak_rss_kb() -> int:
-    """The largest peak resident size (VmHWM, kB) any worker has reported so far."""
-    with _LOCK:
-        return max((w.peak_rss_kb for w in _WORKERS), default=0)
-
-
 def _acquire() -> list[Worker]:
     with _LOCK:
         free = [w for w in _WORKERS if id(w) not in _BUSY and not w.broken]
@@ -259,7 +253,6 @@ def _release(workers: Sequence[Worker]) -> None:
 
 
 def map_windows(
-    fn: Callable[[tuple[int, int]], PointsResult | None],
     windows: list[tuple[int, int]],
     threads: int,
     data: PathData,
@@ -267,15 +260,20 @@ def map_windows(
     backend: str,
     local_map: Callable[..., list[Any]],
 ) -> list[PointsResult | None]:
-    """fn over the windows, in order, with the ready workers taking a share of them.
+    """`driver._solve_window` over the windows of a round (of the path `data`, `delta`), in
+    order, with the ready workers taking a share of them.
 
-    The windows are taken largest first from one queue, by the caller (`local_map` over fn on
+    The windows are taken largest first from one queue, by the caller (`local_map` on
     `threads` minus one per worker threads, at least one; a window at a time) and by one
-    thread per worker, which ships batches
-    of about BATCH_POINTS points; a batch a worker fails on is solved by that thread itself.
-    Without a ready worker, or for a round of fewer than REMOTE_MIN_POINTS points, this is
-    local_map(fn, windows, threads).
+    thread per worker, which ships batches of about BATCH_POINTS points; a batch a worker
+    fails on is solved by that thread itself. Without a ready worker, or for a round of fewer
+    than REMOTE_MIN_POINTS points, this is local_map over the windows on `threads` threads.
     """
+    from solver.lp.driver import _solve_window
+
+    def fn(ab: tuple[int, int]) -> PointsResult | None:
+        return _solve_window(data, delta, backend, ab[0], ab[1])
+
     total = sum(b - a for a, b in windows)
     workers = _acquire() if total >= REMOTE_MIN_POINTS and len(windows) > 1 else []
     if not workers:

@@ -33,9 +33,9 @@ def rounds(machine: Any) -> list[tuple[Any, np.ndarray, str, list[tuple[int, int
     seen: list[tuple[Any, np.ndarray, str, list[tuple[int, int]]]] = []
     real = remote.map_windows
 
-    def spy(fn, windows, threads, data, delta, backend, local_map):  # type: ignore[no-untyped-def]
+    def spy(windows, threads, data, delta, backend, local_map):  # type: ignore[no-untyped-def]
         seen.append((data, delta.copy(), backend, list(windows)))
-        return real(fn, windows, threads, data, delta, backend, local_map)
+        return real(windows, threads, data, delta, backend, local_map)
 
     mp = pytest.MonkeyPatch()
     mp.setattr(remote, "map_windows", spy)
@@ -155,7 +155,7 @@ def test_a_worker_that_dies_leaves_the_caller_to_finish(
     expected = [fn(ab) for ab in windows]
     one_worker.proc.kill()
     one_worker.proc.wait()
-    got = remote.map_windows(fn, windows, 2, data, delta, backend, driver._map_windows)
+    got = remote.map_windows(windows, 2, data, delta, backend, driver._map_windows)
     assert all(_same(x, y) for x, y in zip(got, expected, strict=True))
     assert one_worker.broken
     assert remote.start(1) == 1  # a broken worker is replaced by the next start
@@ -177,9 +177,8 @@ def test_an_error_after_a_worker_failure_reaches_the_caller(
 
     monkeypatch.setattr(remote.Worker, "call", fails)
     monkeypatch.setattr(remote, "solve_tasks", solver_fails)
-    fn = lambda ab: driver._solve_window(data, delta, backend, ab[0], ab[1])  # noqa: E731
     with pytest.raises(SolverError, match="backend failed"):
-        remote.map_windows(fn, windows, 2, data, delta, backend, driver._map_windows)
+        remote.map_windows(windows, 2, data, delta, backend, driver._map_windows)
     assert not remote._BUSY  # released for the next round
 
 
@@ -192,8 +191,7 @@ def test_small_rounds_and_no_workers_stay_local(rounds: list[Any]) -> None:
         seen.append(threads)
         return [fn(x) for x in items]
 
-    fn = lambda ab: driver._solve_window(data, delta, backend, ab[0], ab[1])  # noqa: E731
-    got = remote.map_windows(fn, windows, 3, data, delta, backend, local_map)
+    got = remote.map_windows(windows, 3, data, delta, backend, local_map)
     assert seen == [3] and len(got) == len(windows)
 
 
