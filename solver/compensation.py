@@ -419,7 +419,8 @@ def compensate_points(
                 problem, backend=settings.backend, sigma_floor=1.0 / settings.ratio_threshold,
                 keep=keep, factor=factor, rules=rules,
             )  # fmt: skip
-            new_delta = sol.delta if hold_steps is None else _snap_holds(sol.delta, hold_steps)
+            new_delta = (sol.delta if hold_steps is None
+                         else _snap_holds(sol.delta, hold_steps, in_place=True))  # fmt: skip
             if keep is not None:
                 # a kept point the repair left alone keeps its status and flags
                 same = np.all(np.isfinite(keep), axis=1) & np.all(new_delta == keep, axis=1)
@@ -553,19 +554,22 @@ def _kept(done: Array, general: Array) -> Array:
     return done & ~np.isin(run, open_runs[open_runs > 0])
 
 
-def _snap_holds(delta: Array, hold_steps: Array) -> Array:
+def _snap_holds(delta: Array, hold_steps: Array, in_place: bool = False) -> Array:
     """delta (N, n) with every held run equal to its first point exactly (the LP keeps holds
-    to its direction tolerance, 1e-9; what is written is the first point's correction)."""
+    to its direction tolerance, 1e-9; what is written is the first point's correction).
+    in_place: in delta's buffer (a copy of 10^6 points costs more than the snap itself)."""
     n_pts = delta.shape[0]
     if n_pts < 2:
         return delta
     hold = np.asarray(hold_steps, dtype=bool)
-    out: Array = delta.copy()
-    idx = np.arange(n_pts)
+    out: Array = delta if in_place else delta.copy()
     for c in np.flatnonzero(hold.any(axis=0)).tolist():  # only axes with holds (rotaries)
-        held_into = np.concatenate([[False], hold[:, c]])
-        start = np.maximum.accumulate(np.where(held_into, 0, idx))
-        out[:, c] = delta[start, c]
+        held = np.flatnonzero(hold[:, c]) + 1  # the points held to the one before
+        first = np.ones(held.size, dtype=bool)
+        first[1:] = np.diff(held) != 1
+        # each run's first point minus one is not held: in place it is read unchanged
+        start = (held[first] - 1)[np.cumsum(first) - 1]
+        out[held, c] = delta[start, c]
     return out
 
 

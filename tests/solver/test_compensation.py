@@ -297,3 +297,6 @@ def test_snap_holds_sets_each_held_run_to_its_first_point(
     got = _snap_holds(delta, hold)
     assert np.array_equal(got, want)
     assert got is not delta or n_pts < 2
+    mine = delta.copy()
+    assert _snap_holds(mine, hold, in_place=True) is mine
+    assert np.array_equal(mine, want)
