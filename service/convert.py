@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from functools import lru_cache
 from typing import Any
 
@@ -15,6 +15,7 @@ from service.problems import InvalidRequestError
 from service.settings import Settings
 from solver import api
 from solver.errors import MachineError, OptionsError
+from solver.points import PointTable
 
 OPTION_FIELDS = {f.name for f in dataclasses.fields(api.CompensateOptions)}
 
@@ -106,9 +107,9 @@ def finite_list(values: Iterable[Any]) -> list[float | None]:
     return [finite_or_none(v) for v in values]
 
 
-def compensation(
-    result: api.ProgramCompensation, include_points: bool
-) -> schemas.CompensateResponse:
+def compensation(result: api.ProgramCompensation) -> schemas.CompensateResponse:
+    """The response without its per-point records (`points` null): `compensation_json` adds
+    them."""
     summary = dataclasses.asdict(result.summary)
     summary["max_residual_relevant"] = {
         k: finite_or_none(v) for k, v in summary["max_residual_relevant"].items()
@@ -116,17 +117,34 @@ def compensation(
     summary["max_error_relevant"] = {
         k: finite_or_none(v) for k, v in summary.get("max_error_relevant", {}).items()
     }
-    points = None
-    if include_points:
-        # the core's records are plain typed values already (ratios None where undefined):
-        # no per-point validation, which would cost more than the compensation of simple moves;
-        # non-finite floats are written as null by the JSON serializer
-        points = [schemas.Point.model_construct(**vars(p)) for p in result.points]
     return schemas.CompensateResponse(
         program=result.program,
         summary=schemas.Summary.model_validate(summary),
-        points=points,
+        points=None,
         inserted_words=result.inserted_words,
         warnings=list(result.warnings),
         passthrough=list(result.passthrough),
     )
+
+
+# The response's JSON holds `"points":null` exactly once: after "program" and "summary", whose
+# strings escape every quote, and before the fields that may hold other text.
+_NO_POINTS = b',"points":null,'
+
+
+def compensation_json(
+    response: schemas.CompensateResponse, points: PointTable | None
+) -> Iterator[bytes]:
+    """The JSON text of `response` with `points` (None: null), in pieces: the records come
+    from the core's columns (`PointTable.json_chunks`), not from a model per point, which for
+    10^6 points cost ~25 s and ~4 GB (the JSON is the same, tested)."""
+    text = response.model_dump_json().encode()
+    if points is None:
+        yield text
+        return
+    at = text.find(_NO_POINTS)
+    if at < 0 or text.find(_NO_POINTS, at + 1) >= 0:  # pragma: no cover - schema order
+        raise RuntimeError("the response's JSON does not hold one points:null")
+    yield text[: at + len(b',"points":')]
+    yield from points.json_chunks()
+    yield text[at + len(b',"points":null') :]

@@ -26,6 +26,7 @@ from solver.lp.problem import IDLE_POLICIES
 from solver.machine import Machine, machine_from_dict
 from solver.memory import release_free_memory
 from solver.operations import Operation, assign_processes
+from solver.points import PointTable
 from solver.relevance import (
     COMPONENTS,
     PROCESS_DESCRIPTIONS,
@@ -89,7 +90,7 @@ class ProgramCompensation:
 
     program: str
     summary: Summary
-    points: list[PointResult]
+    points: PointTable | list[PointResult]  #: [] when options.include_points is false
     inserted_words: int = 0
     passthrough: list[dict[str, Any]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
@@ -193,36 +194,27 @@ def _summary(outcome: Outcome, machine: Machine, backend: str) -> Summary:
 
 
 def point_results(
-    outcome: Outcome, machine: Machine, lines: Array, process_names: list[str]
-) -> list[PointResult]:
-    """Per-point records (api.md `points`)."""
-    names = machine.axis_names
-    flags = _flag_lists(outcome)
-    cmd = outcome.commands.tolist()
-    cor = outcome.correction.tolist()
-    err = outcome.error.tolist()
-    res = outcome.residual.tolist()
-
-    def num(v: float) -> float | None:
-        return None if not np.isfinite(v) else float(v)
-
-    out = []
-    for i in range(len(outcome.cause)):
-        out.append(
-            PointResult(
-                line=int(lines[i]),
-                axes=dict(zip(names, cmd[i], strict=True)),
-                correction=dict(zip(names, cor[i], strict=True)),
-                error=err[i],
-                residual=res[i],
-                ratio_linear=num(outcome.ratio_linear[i]),
-                ratio_angular=num(outcome.ratio_angular[i]),
-                flags=flags[i],
-                process=process_names[i],
-                cause=CAUSE_NAMES.get(int(outcome.cause[i])),
-            )
-        )
-    return out
+    outcome: Outcome, machine: Machine, lines: Array, process_names: Sequence[str], index: Array
+) -> PointTable:
+    """Per-point records (api.md `points`), as columns (`solver.points`): point k has line
+    lines[k] and the process named process_names[index[k]]."""
+    causes = tuple(CAUSE_NAMES.get(c) for c in range(max(CAUSE_NAMES) + 1))
+    return PointTable(
+        axis_names=tuple(machine.axis_names),
+        line=np.asarray(lines, dtype=np.int64),
+        axes=outcome.commands,
+        correction=outcome.correction,
+        error=outcome.error,
+        residual=outcome.residual,
+        ratio_linear=outcome.ratio_linear,
+        ratio_angular=outcome.ratio_angular,
+        flags=np.stack([np.asarray(outcome.flags[f], dtype=bool) for f in FLAG_NAMES], axis=1)
+        if len(outcome.cause) else np.zeros((0, len(FLAG_NAMES)), dtype=bool),
+        process=np.asarray(index, dtype=np.int64),
+        process_names=tuple(process_names),
+        cause=np.asarray(outcome.cause, dtype=np.int64),
+        cause_names=causes,
+    )
 
 
 def _cycle_runs(kind: Array) -> list[tuple[int, int]]:
@@ -333,10 +325,9 @@ def compensate_program(
         else None
     )
     written = prog.write(outcome.correction, provenance)
-    points: list[PointResult] = []
+    points: PointTable | list[PointResult] = []
     if options.include_points:
-        names = [processes[i].name for i in index]
-        points = point_results(outcome, machine, prog.line, names)
+        points = point_results(outcome, machine, prog.line, [p.name for p in processes], index)
     if progress:
         progress(1.0)
     return ProgramCompensation(

@@ -124,6 +124,7 @@ def cmd_compensate(args: argparse.Namespace) -> int:
     from service import convert, schemas
     from service.settings import Settings
     from solver import api
+    from solver.points import PointTable
 
     settings = Settings()
     program = _read_text(args.program, "program")
@@ -157,10 +158,14 @@ def cmd_compensate(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    response = convert.compensation(result, opts.include_points)
+    response = convert.compensation(result)
     _write_text(args.output, response.program)
     if args.report is not None:
-        report = response.model_dump(mode="json", exclude={"program"})
+        points = result.points if opts.include_points else None
+        assert points is None or isinstance(points, PointTable)  # the core's columns
+        # the service's JSON (the records from the columns), indented
+        report = json.loads(b"".join(convert.compensation_json(response, points)))
+        del report["program"]
         _write_text(args.report, json.dumps(report, indent=2) + "\n")
     s = response.summary
     flags = ", ".join(f"{k} {v}" for k, v in sorted(s.flags.items()) if v) or "none"

@@ -8,6 +8,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Request, Response
 from fastapi.exceptions import RequestValidationError
+from fastapi.responses import StreamingResponse
 from pydantic import ValidationError
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -19,6 +20,7 @@ from service.problems import InvalidRequestError, UnsupportedMediaTypeError
 from service.schemas import CompensateRequest, CompensateResponse, Summary
 from service.settings import Settings
 from solver import api
+from solver.points import PointTable
 
 router = APIRouter(prefix="/v1", tags=["compensation"], dependencies=[Depends(require_api_key)])
 
@@ -221,8 +223,15 @@ def compensate(
             progress=deadline.progress(),
         )
     )
-    response = convert.compensation(result, opts.include_points)
+    response = convert.compensation(result)
     if plain:
         headers = summary_headers(response.summary, len(response.warnings))
         return Response(response.program, media_type="text/plain", headers=headers)
-    return Response(response.model_dump_json(), media_type="application/json")
+    points = None
+    if opts.include_points:
+        assert isinstance(result.points, PointTable)  # the core's records come as columns
+        points = result.points
+    # streamed: the records of a long program are written while they are sent (at 10^6
+    # points ~650 MB of JSON that need not be held at once)
+    return StreamingResponse(convert.compensation_json(response, points),
+                             media_type="application/json")

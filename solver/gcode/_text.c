@@ -16,6 +16,12 @@
  *   letters[j] != 0: an inserted word, its letter written before the number.
  * Never "-0": units 0 has no sign. The numpy implementation (runs._format, runs._splice) is the
  * tests' reference; this one runs with the GIL released and makes no temporaries.
+ *
+ * records(nums, lines, frags, tails, tail_id, first, head) -> bytes: K JSON records put
+ * together (solver.points): record r is (first if r == 0 else head) + lines[r] + frags[0] +
+ * nums[r M] + frags[1] + nums[r M + 1] + ... + frags[M-1] + nums[r M + M-1] + tails[tail_id[r]],
+ * where `nums` holds K M and `lines` K comma-separated JSON numbers (JSON numbers hold no comma)
+ * and M = len(frags). The Python implementation (points._records_py) is the tests' reference.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -216,17 +222,121 @@ static PyObject *parse_numbers(PyObject *self, PyObject *args)
     return PyLong_FromSsize_t(k);
 }
 
+
+/* The start of each of the `count` comma-separated items of text[0..len) into at[0..count]
+   (at[count] = len + 1, as if a comma followed the last); 0 when the items are not `count`. */
+static int split_items(const char *text, Py_ssize_t len, Py_ssize_t count, Py_ssize_t *at)
+{
+    Py_ssize_t k = 0;
+    if (count == 0) return len == 0;
+    at[k++] = 0;
+    for (Py_ssize_t i = 0; i < len; i++)
+        if (text[i] == ',') {
+            if (k == count) return 0;
+            at[k++] = i + 1;
+        }
+    if (k != count) return 0;
+    at[count] = len + 1;
+    return 1;
+}
+
+static PyObject *records(PyObject *self, PyObject *args)
+{
+    PyObject *nums_o, *lines_o, *frags_o, *tails_o, *ids_o, *first_o, *head_o;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "SSO!O!OSS", &nums_o, &lines_o, &PyTuple_Type, &frags_o,
+                          &PyTuple_Type, &tails_o, &ids_o, &first_o, &head_o))
+        return NULL;
+    Py_ssize_t M = PyTuple_GET_SIZE(frags_o), T = PyTuple_GET_SIZE(tails_o);
+    for (Py_ssize_t j = 0; j < M; j++)
+        if (!PyBytes_Check(PyTuple_GET_ITEM(frags_o, j))) {
+            PyErr_SetString(PyExc_TypeError, "frags: expected a tuple of bytes");
+            return NULL;
+        }
+    for (Py_ssize_t j = 0; j < T; j++)
+        if (!PyBytes_Check(PyTuple_GET_ITEM(tails_o, j))) {
+            PyErr_SetString(PyExc_TypeError, "tails: expected a tuple of bytes");
+            return NULL;
+        }
+    Py_buffer ids;
+    if (PyObject_GetBuffer(ids_o, &ids, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
+    const char *f = ids.format ? ids.format : "B";
+    if (f[0] == '<' || f[0] == '=' || f[0] == '@') f++;
+    if (ids.ndim != 1 || ids.itemsize != 8 || (strcmp(f, "q") != 0 && strcmp(f, "l") != 0)) {
+        PyBuffer_Release(&ids);
+        PyErr_SetString(PyExc_TypeError, "tail_id: expected a contiguous 1-D int64 array");
+        return NULL;
+    }
+    Py_ssize_t K = ids.shape[0];
+    const int64_t *tid = (const int64_t *)ids.buf;
+    const char *nums = PyBytes_AS_STRING(nums_o), *lines = PyBytes_AS_STRING(lines_o);
+    Py_ssize_t nlen = PyBytes_GET_SIZE(nums_o), llen = PyBytes_GET_SIZE(lines_o);
+    Py_ssize_t *nat = PyMem_Malloc(sizeof(Py_ssize_t) * (size_t)(K * M + 1));
+    Py_ssize_t *lat = PyMem_Malloc(sizeof(Py_ssize_t) * (size_t)(K + 1));
+    PyObject *out = NULL;
+    if (!nat || !lat) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    if (!split_items(nums, nlen, K * M, nat) || !split_items(lines, llen, K, lat)) {
+        PyErr_SetString(PyExc_ValueError, "nums / lines: not K * len(frags) / K items");
+        goto done;
+    }
+    Py_ssize_t flen = 0, size = 0;
+    for (Py_ssize_t j = 0; j < M; j++) flen += PyBytes_GET_SIZE(PyTuple_GET_ITEM(frags_o, j));
+    for (Py_ssize_t r = 0; r < K; r++) {
+        if (tid[r] < 0 || tid[r] >= T) {
+            PyErr_SetString(PyExc_ValueError, "tail_id out of range");
+            goto done;
+        }
+        size += PyBytes_GET_SIZE(PyTuple_GET_ITEM(tails_o, tid[r]));
+    }
+    if (K) {
+        /* the items without their commas, the fragments, the heads */
+        size += (nlen - (K * M - 1)) + (llen - (K - 1)) + K * flen;
+        size += PyBytes_GET_SIZE(first_o) + (K - 1) * PyBytes_GET_SIZE(head_o);
+    }
+    out = PyBytes_FromStringAndSize(NULL, size);
+    if (!out) goto done;
+    char *dst = PyBytes_AS_STRING(out);
+    for (Py_ssize_t r = 0; r < K; r++) {
+        PyObject *h = r ? head_o : first_o;
+        memcpy(dst, PyBytes_AS_STRING(h), (size_t)PyBytes_GET_SIZE(h));
+        dst += PyBytes_GET_SIZE(h);
+        memcpy(dst, lines + lat[r], (size_t)(lat[r + 1] - 1 - lat[r]));
+        dst += lat[r + 1] - 1 - lat[r];
+        for (Py_ssize_t j = 0; j < M; j++) {
+            PyObject *fr = PyTuple_GET_ITEM(frags_o, j);
+            memcpy(dst, PyBytes_AS_STRING(fr), (size_t)PyBytes_GET_SIZE(fr));
+            dst += PyBytes_GET_SIZE(fr);
+            Py_ssize_t a = nat[r * M + j], z = nat[r * M + j + 1] - 1;
+            memcpy(dst, nums + a, (size_t)(z - a));
+            dst += z - a;
+        }
+        PyObject *t = PyTuple_GET_ITEM(tails_o, tid[r]);
+        memcpy(dst, PyBytes_AS_STRING(t), (size_t)PyBytes_GET_SIZE(t));
+        dst += PyBytes_GET_SIZE(t);
+    }
+done:
+    PyMem_Free(nat);
+    PyMem_Free(lat);
+    PyBuffer_Release(&ids);
+    return out;
+}
+
 static PyMethodDef splice_methods[] = {
     {"parse_numbers", parse_numbers, METH_VARARGS,
      "parse_numbers(region, out) -> count (-1 not plain numbers, -2 beyond the exact path, "
      "-3 out full)."},
     {"splice", splice, METH_VARARGS,
      "splice(region, p, q, units, res, flags, letters) -> bytes (GIL released)."},
+    {"records", records, METH_VARARGS,
+     "records(nums, lines, frags, tails, tail_id, first, head) -> bytes: JSON point records."},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef splice_module = {
-    PyModuleDef_HEAD_INIT, "_text", "Compiled number text of the G-code reader and writer.", -1,
+    PyModuleDef_HEAD_INIT, "_text", "Compiled number text of the G-code reader and writer, and of the JSON point records.", -1,
     splice_methods, NULL, NULL, NULL, NULL,
 };
 
