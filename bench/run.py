@@ -9,7 +9,8 @@ compensate, write the output file):
   is split into parse / compensate / points / write by wrapping the functions the API calls;
 * CLI: `vecomp compensate FILE --machine demo-wCBXbZYt -o OUT` (peak RSS from wait4);
 * HTTP: POST /v1/compensate (JSON, include_points false) to a uvicorn server that the bench
-  starts on 127.0.0.1 on a free port, one fresh server per size (peak RSS: its VmHWM).
+  starts on 127.0.0.1 on a free port, one fresh server per size (peak RSS: its VmHWM);
+  http-points: the same with include_points true, the API's default (a record per point).
 
 The ratios are measured in one subprocess on the points of the smallest size: the optimized
 compensation (`solver.compensation.compensate_points`) against (a) the floor of per-point linear
@@ -56,7 +57,7 @@ from typing import Any
 from bench.generate import DRILLING_STYLES, probe_text, write_program
 
 MACHINE = "demo-wCBXbZYt"
-PATHS = ("inprocess", "points", "cli", "http")
+PATHS = ("inprocess", "points", "cli", "http", "http-points")
 ROOT = Path(__file__).resolve().parent.parent
 
 TARGET_1M_SECONDS = 10.0
@@ -462,13 +463,14 @@ class Server:
 
 
 def _run_http(server: Server, program: Path, output: Path, machine: dict[str, Any],
-              timeout: float) -> Run:  # fmt: skip
-    """One request; CPU time = the server's + this client's (encoding, decoding, file I/O)."""
+              timeout: float, include_points: bool = False) -> Run:  # fmt: skip
+    """One request; CPU time = the server's + this client's (encoding, decoding, file I/O).
+    include_points: the API's default, a record per point in the response."""
     t = time.perf_counter()
     c_client, c_server = time.process_time(), server.cpu_seconds()
     body = json.dumps(
         {"program": program.read_text(), "machine": machine, "strategy": "optimized",
-         "options": {"include_points": False}}
+         "options": {"include_points": include_points}}
     ).encode()
     req = urllib.request.Request(
         server.url + "/v1/compensate", data=body, method="POST",
@@ -518,7 +520,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
     parser.add_argument("--paths", nargs="+", choices=PATHS, default=list(PATHS),
                         help="inprocess (include_points=false), points (include_points=true), "
-                        "cli, http")  # fmt: skip
+                        "cli, http (include_points=false), http-points (include_points=true, "
+                        "the API's default)")  # fmt: skip
     parser.add_argument("--repeats", type=int, default=3, help="runs per size and path")
     parser.add_argument("--max-repeat-seconds", type=float, default=60.0,
                         help="no further repeats once a run took longer than this")
@@ -610,14 +613,15 @@ def _bench(args: argparse.Namespace, sizes: list[int], work: Path) -> int:
             run = _run_cli(programs[n], out, args.timeout)
         else:
             assert server is not None
-            run = _run_http(server, programs[n], out, machine, args.timeout)
+            run = _run_http(server, programs[n], out, machine, args.timeout,
+                            include_points=path == "http-points")  # fmt: skip
         label = f"{run.seconds:.2f} s" if run.seconds is not None else run.error
         _say(f"  {path:9s} {n:>9,d} lines  run {rep + 1}: {label}")
         return run
 
     for path in args.paths:
         runs_of: dict[int, list[Run]] = {n: [] for n in sizes}
-        if path == "http":
+        if path.startswith("http"):
             # one fresh server per size (its peak memory is that size's), repeats in a row
             for n in sizes:
                 if too_slow and n >= min(too_slow):
@@ -778,9 +782,15 @@ def _targets(sizes: list[int], results: dict[str, dict[int, list[Run]]],
                          ov <= TARGET_HTTP_OVERHEAD))  # fmt: skip
         else:
             rows.append((f"HTTP overhead <= 25 % ({label})", "not measured", None))
+    a, h = _median(results.get("points", {}).get(big, [])), _median(
+        results.get("http-points", {}).get(big, []))
+    if a and h:  # the API's default request against the same records in process: shown only
+        rows.append((f"HTTP overhead, points paths (wall, {big:,d} lines)",
+                     f"{100 * (h / a - 1):+.0f} %", None))  # fmt: skip
     # the target is for the issue's end-to-end paths (in process, CLI, HTTP); the points path
     # adds the per-point records the issue does not ask for, shown beside it
-    for label, names in (("", ("inprocess", "cli", "http")), (", points path", ("points",))):
+    for label, names in (("", ("inprocess", "cli", "http")),
+                         (", points paths", ("points", "http-points"))):
         peaks = [(n, _peak(rs)) for path, bs in results.items() if path in names
                  for n, rs in bs.items()]  # fmt: skip
         peaks_ok = [(n, p) for n, p in peaks if p is not None]
