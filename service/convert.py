@@ -133,12 +133,16 @@ _NO_POINTS = b',"points":null,'
 
 
 def compensation_json(
-    response: schemas.CompensateResponse, points: PointTable | None
+    response: schemas.CompensateResponse,
+    points: PointTable | None,
+    exclude: set[str] | None = None,
+    one_per_line: bool = False,
 ) -> Iterator[bytes]:
     """The JSON text of `response` with `points` (None: null), in pieces: the records come
     from the core's columns (`PointTable.json_chunks`), not from a model per point, which for
-    10^6 points cost ~25 s and ~4 GB (the JSON is the same, tested)."""
-    text = response.model_dump_json().encode()
+    10^6 points cost ~25 s and ~4 GB (the JSON is the same, tested). `exclude`: fields left
+    out (not "summary" or "points"); one_per_line: a line feed before each record."""
+    text = response.model_dump_json(exclude=exclude).encode()
     if points is None:
         yield text
         return
@@ -146,5 +150,5 @@ def compensation_json(
     if at < 0 or text.find(_NO_POINTS, at + 1) >= 0:  # pragma: no cover - schema order
         raise RuntimeError("the response's JSON does not hold one points:null")
     yield text[: at + len(b',"points":')]
-    yield from points.json_chunks()
+    yield from points.json_chunks(one_per_line=one_per_line)
     yield text[at + len(b',"points":null') :]

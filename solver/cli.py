@@ -6,12 +6,13 @@ Exit status: 0 on success, 2 on bad input (the messages are those of the service
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import importlib.util
 import json
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -163,10 +164,9 @@ def cmd_compensate(args: argparse.Namespace) -> int:
     if args.report is not None:
         points = result.points if opts.include_points else None
         assert points is None or isinstance(points, PointTable)  # the core's columns
-        # the service's JSON (the records from the columns), indented
-        report = json.loads(b"".join(convert.compensation_json(response, points)))
-        del report["program"]
-        _write_text(args.report, json.dumps(report, indent=2) + "\n")
+        # the service's JSON without the program, a record per line, written as it is made
+        _write_chunks(args.report, convert.compensation_json(
+            response, points, exclude={"program"}, one_per_line=True))  # fmt: skip
     s = response.summary
     flags = ", ".join(f"{k} {v}" for k, v in sorted(s.flags.items()) if v) or "none"
     print(
@@ -177,6 +177,18 @@ def cmd_compensate(args: argparse.Namespace) -> int:
     for warning in response.warnings:
         print(f"vecomp: warning: {warning}", file=sys.stderr)
     return 0
+
+
+def _write_chunks(path: str, chunks: Iterable[bytes]) -> None:
+    """The pieces of a text, then a line feed, to `path` ("-": stdout)."""
+    try:
+        with (open(path, "wb") if path != "-" else contextlib.nullcontext(sys.stdout.buffer)) as f:
+            for chunk in chunks:
+                f.write(chunk)
+            f.write(b"\n")
+            f.flush()
+    except OSError as exc:
+        raise BadInputError("Invalid input", f"cannot write {path}: {exc.strerror}") from exc
 
 
 def _write_text(path: str, text: str) -> None:

@@ -85,10 +85,12 @@ class PointTable(Sequence[PointResult]):
     def __iter__(self) -> Iterator[PointResult]:
         return (self[k] for k in range(len(self)))
 
-    def json_chunks(self, size: int = CHUNK) -> Iterator[bytes]:
+    def json_chunks(self, size: int = CHUNK, one_per_line: bool = False) -> Iterator[bytes]:
         """The JSON array of the records (what pydantic writes for a list of api.md points:
-        keys in that order, non-finite numbers as null), in pieces of `size` records."""
+        keys in that order, non-finite numbers as null), in pieces of `size` records;
+        one_per_line: a line feed before each record and before the closing bracket."""
         frags, tails, tail_id = self._layout()
+        nl = b"\n" if one_per_line else b""
         first = True
         yield b"["
         for s in range(0, len(self), size):
@@ -99,12 +101,12 @@ class PointTable(Sequence[PointResult]):
             )  # fmt: skip
             nums = pydantic_core.to_json(values.ravel().tolist(), inf_nan_mode="null")[1:-1]
             lines = pydantic_core.to_json(self.line[s:e].tolist())[1:-1]
-            head = b'{"line":' if first else b',{"line":'
+            head = nl + b'{"line":' if first else b"," + nl + b'{"line":'
             write = _records_py if _text is None else _text.records
             yield write(nums, lines, frags, tails, np.ascontiguousarray(tail_id[s:e]), head,
-                        b',{"line":')  # fmt: skip
+                        b"," + nl + b'{"line":')  # fmt: skip
             first = False
-        yield b"]"
+        yield (nl if len(self) else b"") + b"]"
 
     def _layout(self) -> tuple[tuple[bytes, ...], tuple[bytes, ...], np.ndarray]:
         """The key fragments before each number of a record, the distinct record tails

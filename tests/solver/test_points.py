@@ -102,6 +102,11 @@ def test_json_is_what_the_models_give(
     assert isinstance(table, PointTable)
     got = json.loads(b"".join(table.json_chunks(size)))
     assert got == _model_json(_records(out, names, lines))
+    text = b"".join(table.json_chunks(size, one_per_line=True))
+    assert json.loads(text) == got
+    rows = text.split(b"\n")  # "[", a record per line (with its comma), "]"
+    assert rows[0] == b"[" and rows[-1] == b"]" and len(rows) == len(table) + 2
+    assert [json.loads(r.rstrip(b",")) for r in rows[1:-1]] == got
 
 
 def test_json_of_odd_values_and_no_points(monkeypatch: pytest.MonkeyPatch) -> None:
