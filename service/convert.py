@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from functools import lru_cache
@@ -142,13 +143,13 @@ def compensation_json(
     from the core's columns (`PointTable.json_chunks`), not from a model per point, which for
     10^6 points cost ~25 s and ~4 GB (the JSON is the same, tested). `exclude`: fields left
     out (not "summary" or "points"); one_per_line: a line feed before each record."""
+    # made now, sent as it is read: what can fail does before a streamed response has begun
     text = response.model_dump_json(exclude=exclude).encode()
     if points is None:
-        yield text
-        return
+        return iter([text])
     at = text.find(_NO_POINTS)
     if at < 0 or text.find(_NO_POINTS, at + 1) >= 0:  # pragma: no cover - schema order
         raise RuntimeError("the response's JSON does not hold one points:null")
-    yield text[: at + len(b',"points":')]
-    yield from points.json_chunks(one_per_line=one_per_line)
-    yield text[at + len(b',"points":null') :]
+    records = points.json_chunks(one_per_line=one_per_line)
+    return itertools.chain([text[: at + len(b',"points":')]], records,
+                           [text[at + len(b',"points":null') :]])  # fmt: skip

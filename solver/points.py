@@ -89,8 +89,12 @@ class PointTable(Sequence[PointResult]):
         """The JSON array of the records (what pydantic writes for a list of api.md points:
         keys in that order, non-finite numbers as null), in pieces of `size` records;
         one_per_line: a line feed before each record and before the closing bracket."""
-        frags, tails, tail_id = self._layout()
-        nl = b"\n" if one_per_line else b""
+        # the layout now, the text as it is read: what can fail does before the first piece
+        return self._chunks(self._layout(), size, b"\n" if one_per_line else b"")
+
+    def _chunks(self, layout: tuple[tuple[bytes, ...], tuple[bytes, ...], np.ndarray],
+                size: int, nl: bytes) -> Iterator[bytes]:  # fmt: skip
+        frags, tails, tail_id = layout
         first = True
         yield b"["
         for s in range(0, len(self), size):

@@ -97,6 +97,18 @@ def test_the_result_equals_the_core_called_directly(
         assert out["summary"]["points"] == direct.summary.points
         assert out["summary"]["l1_linear"] == pytest.approx(direct.summary.l1_linear, rel=1e-12)
 
+        # the response's records (written from the core's columns) are the core's, exactly
+        def plain(v: Any) -> Any:
+            if isinstance(v, float):
+                return v if math.isfinite(v) else None
+            if isinstance(v, dict):
+                return {k: plain(x) for k, x in v.items()}
+            if isinstance(v, list):
+                return [plain(x) for x in v]
+            return v
+
+        assert out["points"] == [plain(vars(p)) for p in direct.points]
+
 
 def test_default_and_bundled_machines(client: TestClient, demo_machine: dict[str, Any]) -> None:
     explicit = post(client, program=PROGRAM, machine=demo_machine)
