@@ -38,3 +38,32 @@ def test_small_computations_are_not_trimmed() -> None:
 
     assert not release_free_memory(TRIM_MIN_POINTS - 1)
     assert release_free_memory(TRIM_MIN_POINTS) == sys.platform.startswith("linux")
+
+
+def _hugepage_advice_after_import(env_value: str | None) -> str:
+    """numpy's huge-page switch (as its setter reports the previous value) once solver.memory
+    is imported in a fresh interpreter with NUMPY_MADVISE_HUGEPAGE = env_value (None: unset)."""
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+    if env_value is not None:
+        env["NUMPY_MADVISE_HUGEPAGE"] = env_value
+    code = (
+        "import solver.memory\n"
+        "try:\n    from numpy._core import multiarray\n"
+        "except ImportError:\n    from numpy.core import multiarray\n"
+        "print(multiarray._set_madvise_hugepage(False))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True, timeout=120)  # fmt: skip
+    return out.stdout.strip()
+
+
+def test_importing_the_core_turns_numpys_huge_page_advice_off() -> None:
+    # numpy on a kernel >= 4.6 starts with it on; the core's import turns it off
+    assert _hugepage_advice_after_import(None) == "False"
+
+
+def test_an_explicit_numpy_setting_is_respected() -> None:
+    assert _hugepage_advice_after_import("1") == "True"
