@@ -6,11 +6,11 @@ as 0 (as rs274 does) but must not compensate on that guess, nor insert a word fo
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 
-from solver.gcode.tokens import split_lines, tokenize_line
+from solver.gcode.tokens import tokenize_line
 from solver.transforms import Array
 
 # words on these lines set offsets, not positions
@@ -22,8 +22,7 @@ def first_commanded_lines(text: str, axes: Sequence[str]) -> dict[str, int]:
     remaining = {a.upper() for a in axes}
     found: dict[str, int] = {}
     letters = remaining | {a.lower() for a in remaining}
-    lines, _ = split_lines(text)
-    for number, content in enumerate(lines, start=1):
+    for number, content in enumerate(_lines(text), start=1):
         if not any(ch in content for ch in letters):
             continue
         words = tokenize_line(content, number).words
@@ -36,6 +35,20 @@ def first_commanded_lines(text: str, axes: Sequence[str]) -> dict[str, int]:
         if not remaining:
             break
     return found
+
+
+def _lines(text: str) -> Iterator[str]:
+    """The line contents of `split_lines(text)`, one at a time: the axes are usually all
+    commanded within the first lines, and splitting a 10^6-line text took 0.3 s."""
+    start = 0
+    while True:
+        end = text.find("\n", start)
+        if end < 0:
+            if start < len(text):
+                yield text[start:]
+            return
+        yield text[start : end - 1] if end > start and text[end - 1] == "\r" else text[start:end]
+        start = end + 1
 
 
 def known_positions(text: str, axes: Sequence[str], point_lines: Array) -> Array:

@@ -302,7 +302,8 @@ def compensate_points(
     R = _frames(k, q0, processes, index)
     scale, tol = _row_weights(settings)
     if strategy == "optimized":
-        relevant = np.stack([processes[i].mask() for i in range(len(processes))])[index] > 0
+        # compared before the gather: (N, 6) of bool, not of float and then bool
+        relevant = (np.stack([processes[i].mask() for i in range(len(processes))]) > 0)[index]
     else:
         relevant = np.ones((n_pts, 6), dtype=bool)
         R = FeatureFrames(np.zeros(0, dtype=np.intp), np.zeros((0, 3, 3)))
@@ -329,7 +330,9 @@ def compensate_points(
         imposed[unknown] = 0.0
     lower[is_fixed] = 0.0
     upper[is_fixed] = 0.0
-    delta = np.zeros_like(q0)  # the free part; the correction is delta + imposed
+    # the free part; the correction is delta + imposed. np.zeros, not zeros_like: its pages are
+    # mapped as they are first written, not all filled with zeros here (0.14 s at 10^6 points)
+    delta = np.zeros(q0.shape)
     residual, residual_f = error, error_f
     # computed again for the outcome: not held while the steps solve (memory)
     del error, error_f
