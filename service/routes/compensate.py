@@ -10,6 +10,7 @@ from fastapi import APIRouter, Depends, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import StreamingResponse
 from pydantic import ValidationError
+from starlette.background import BackgroundTask
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -20,6 +21,7 @@ from service.problems import InvalidRequestError, UnsupportedMediaTypeError
 from service.schemas import CompensateRequest, CompensateResponse, Summary
 from service.settings import Settings
 from solver import api
+from solver.memory import release_free_memory
 from solver.points import PointTable
 
 router = APIRouter(prefix="/v1", tags=["compensation"], dependencies=[Depends(require_api_key)])
@@ -224,9 +226,13 @@ def compensate(
         )
     )
     response = convert.compensation(result)
+    # once the response is sent: its text and the request's, freed by then, go back to the
+    # system (a 10^6-line request left the server ~350 MB above its idle size)
+    trim = BackgroundTask(release_free_memory, response.summary.points)
     if plain:
         headers = summary_headers(response.summary, len(response.warnings))
-        return Response(response.program, media_type="text/plain", headers=headers)
+        return Response(response.program, media_type="text/plain", headers=headers,
+                        background=trim)  # fmt: skip
     points = None
     if opts.include_points:
         assert isinstance(result.points, PointTable)  # the core's records come as columns
@@ -234,4 +240,4 @@ def compensate(
     # streamed: the records of a long program are written while they are sent (at 10^6
     # points ~650 MB of JSON that need not be held at once)
     return StreamingResponse(convert.compensation_json(response, points),
-                             media_type="application/json")
+                             media_type="application/json", background=trim)  # fmt: skip

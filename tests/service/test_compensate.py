@@ -225,3 +225,22 @@ def test_default_options_from_settings(app_factory: Any) -> None:
     # a request's own options still win
     out = post(client, program=PROGRAM, options={"provenance": True}, strategy="optimized")
     assert PROVENANCE in out["program"] and out["summary"]["strategy"] == "optimized"
+
+
+@pytest.mark.parametrize("accept", ["application/json", "text/plain"])
+def test_the_heap_is_trimmed_once_the_response_is_sent(
+    client: TestClient, demo_machine: dict[str, Any], monkeypatch: pytest.MonkeyPatch,
+    accept: str,
+) -> None:
+    import service.routes.compensate as route
+
+    calls: list[int | None] = []
+    monkeypatch.setattr(route, "release_free_memory", lambda points=None: calls.append(points))
+    response = client.post("/v1/compensate", json={"program": PROGRAM, "machine": demo_machine},
+                           headers={"Accept": accept})  # fmt: skip
+    assert response.status_code == 200, response.text
+    points = int(response.headers["X-Vecomp-Points"]) if accept == "text/plain" else len(
+        response.json()["points"])  # fmt: skip
+    # after the body (the background task); with the request's point count, so that a small
+    # request is not trimmed (release_free_memory's threshold)
+    assert calls == [points] and points > 0
