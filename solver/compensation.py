@@ -331,7 +331,7 @@ def compensate_points(
     lower[is_fixed] = 0.0
     upper[is_fixed] = 0.0
     # the free part; the correction is delta + imposed. np.zeros, not zeros_like: its pages are
-    # mapped as they are first written, not all filled with zeros here (0.14 s at 10^6 points)
+    # mapped as they are first written, not all filled with zeros here (0.11 s at 10^6 points)
     delta = np.zeros(q0.shape)
     residual, residual_f = error, error_f
     # computed again for the outcome: not held while the steps solve (memory)

@@ -11,7 +11,7 @@ system's THP mode is `madvise`, numpy asks for huge pages for every array of 4 M
 compensation allocates and frees such temporaries thousands of times, and each new huge page
 is compacted and zeroed by the kernel on first touch (perf at 10^6 lines: `clear_page_erms`
 10.6 % of all CPU, 4.8 s of system time). With 4 kB pages the same run took 15.4-15.5 s
-instead of 17.4-17.7 s, 2.2-2.4 s of system time, a lower peak. numpy's own switch,
+instead of 17.4-17.7 s, 2.2-2.4 s of system time, the same peak. numpy's own switch,
 NUMPY_MADVISE_HUGEPAGE, set in the environment, is respected.
 """
 

@@ -227,7 +227,7 @@ def compensate(
     )
     response = convert.compensation(result)
     # once the response is sent: its text and the request's, freed by then, go back to the
-    # system (a 10^6-line request left the server ~350 MB above its idle size)
+    # system (after a 10^6-line request the server stayed ~500 MB resident, ~230 MB with this)
     trim = BackgroundTask(release_free_memory, response.summary.points)
     if plain:
         headers = summary_headers(response.summary, len(response.warnings))
