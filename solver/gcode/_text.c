@@ -21,7 +21,14 @@
  * together (solver.points): record r is (first if r == 0 else head) + lines[r] + frags[0] +
  * nums[r M] + frags[1] + nums[r M + 1] + ... + frags[M-1] + nums[r M + M-1] + tails[tail_id[r]],
  * where `nums` holds K M and `lines` K comma-separated JSON numbers (JSON numbers hold no comma)
- * and M = len(frags). The Python implementation (points._records_py) is the tests' reference.
+ * and M = len(frags). The Python implementation (points._records_py) is the tests' reference. *
+ * scan(raw, cls, pair, order, codes, starts, simple, tok_pos, tok_code) -> tokens: the line scan
+ * of solver.gcode.scan.TextScan in one pass over the bytes (its numpy `_chunk` is the tests'
+ * reference): simple[i] = 1 for the simple lines, and the offset and class of every letter of
+ * the classes N, G, F, axes and of every line feed (a last line without one gets one at
+ * len(raw)) into tok_pos (int32 or int64) / tok_code; returns how many. cls, pair and order are
+ * the module's tables (256 bytes each), codes its class and pair codes (C_BLANK, C_LF, C_DIGIT,
+ * C_DOT, C_N, C_G, C_AXIS, P_DOT_END, P_BLANK_NUM, P_BAD, O_BAD, O_CHECK): one source of truth.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -324,6 +331,142 @@ done:
     return out;
 }
 
+
+typedef struct {
+    int blank, lf, digit, dot, n, g, axis, p_dot_end, p_blank_num, p_bad, o_bad, o_check;
+} scan_codes;
+
+/* Whether the letter N or G at raw[b] is followed by digits only (no point after them); with
+   g01, digits reading 0*[01]. Past the end of the text counts as a line feed. */
+static int digits_only(const uint8_t *raw, Py_ssize_t n, const uint8_t *cls, Py_ssize_t b,
+                       int g01, const scan_codes *k)
+{
+    for (Py_ssize_t pos = b + 1;; pos++) {
+        int d = pos < n ? raw[pos] : '\n';
+        int after = pos + 1 < n ? cls[raw[pos + 1]] : k->lf;
+        int more = after == k->digit;
+        int done = !more && after != k->dot;
+        if (g01) {
+            done = done && (d == '0' || d == '1');
+            more = more && d == '0';
+        }
+        if (done) return 1;
+        if (!more) return 0;
+    }
+}
+
+/* Whether raw[s..e) (one line) holds an axis letter twice. */
+static int repeats_axis(const uint8_t *raw, Py_ssize_t s, Py_ssize_t e, const uint8_t *cls,
+                        const scan_codes *k)
+{
+    int seen = 0;
+    for (Py_ssize_t b = s; b < e; b++) {
+        int c = cls[raw[b]];
+        if (c >= k->axis) {
+            int bit = 1 << (c - k->axis);
+            if (seen & bit) return 1;
+            seen |= bit;
+        }
+    }
+    return 0;
+}
+
+static Py_ssize_t scan_text(const uint8_t *restrict raw, Py_ssize_t n,
+                            const uint8_t *restrict cls, const uint8_t *restrict pair,
+                            const uint8_t *restrict order, const scan_codes *k,
+                            const int64_t *restrict starts, Py_ssize_t lines,
+                            uint8_t *restrict simple, void *restrict tok_pos, int pos_size,
+                            uint8_t *restrict tok_code, Py_ssize_t cap)
+{
+    const int lf = k->lf, c_n = k->n, c_g = k->g, digit = k->digit, blank = k->blank;
+    const int p_bad = k->p_bad, p_dot_end = k->p_dot_end, p_blank_num = k->p_blank_num;
+    const int o_bad = k->o_bad, o_check = k->o_check;
+    Py_ssize_t at = 0;
+    int prev = lf, prev2 = lf;  /* classes of the last two bytes (a line feed before all) */
+    int tok = lf;               /* class of the last token */
+    int spaced = 0, numbers = 0;  /* the last token: a letter followed by a blank; numbers
+                                     after blanks since it */
+    for (Py_ssize_t i = 0; i < lines; i++) {
+        Py_ssize_t s = (Py_ssize_t)starts[i], e = (Py_ssize_t)starts[i + 1];
+        int virtual_lf = (i == lines - 1) && (e == s || raw[e - 1] != '\n');
+        int bad = 0, check = 0;
+        for (Py_ssize_t b = s; b < e + virtual_lf; b++) {
+            int c = b < e ? cls[raw[b]] : lf;
+            int p = pair[(prev << 4) | c];
+            if (p != 0) {  /* P_OK is 0: the common case goes straight on */
+                if (p == p_bad) bad = 1;
+                else if (p == p_dot_end) {
+                    if (prev2 != digit) bad = 1;
+                } else if (p == p_blank_num) numbers++;
+            }
+            if (c >= c_n || c == lf) {
+                if (numbers != spaced) bad = 1;
+                int o = order[(tok << 4) | c];
+                if (o == o_bad) bad = 1;
+                else if (o == o_check) check = 1;
+                if ((c == c_n || c == c_g) && !digits_only(raw, n, cls, b, c == c_g, k))
+                    bad = 1;
+                if (at >= cap) return -1;
+                if (pos_size == 4) ((int32_t *)tok_pos)[at] = (int32_t)b;
+                else ((int64_t *)tok_pos)[at] = (int64_t)b;
+                tok_code[at++] = (uint8_t)c;
+                tok = c;
+                numbers = 0;
+                spaced = c != lf && b + 1 < n && cls[raw[b + 1]] == blank;
+            }
+            prev2 = prev;
+            prev = c;
+        }
+        if (check && !bad) bad = repeats_axis(raw, s, e, cls, k);
+        simple[i] = (uint8_t)!bad;
+    }
+    return at;
+}
+
+static PyObject *scan(PyObject *self, PyObject *args)
+{
+    PyObject *raw_o, *cls_o, *pair_o, *order_o, *codes_o, *starts_o, *simple_o, *pos_o, *code_o;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOO", &raw_o, &cls_o, &pair_o, &order_o, &codes_o,
+                          &starts_o, &simple_o, &pos_o, &code_o))
+        return NULL;
+    scan_codes k;
+    if (!PyArg_ParseTuple(codes_o, "iiiiiiiiiiii", &k.blank, &k.lf, &k.digit, &k.dot, &k.n, &k.g,
+                          &k.axis, &k.p_dot_end, &k.p_blank_num, &k.p_bad, &k.o_bad, &k.o_check))
+        return NULL;
+    Py_buffer raw, cls, pair, order, starts, simple, pos, code;
+    Py_buffer *held[8] = {&raw, &cls, &pair, &order, &starts, &simple, &pos, &code};
+    PyObject *objs[8] = {raw_o, cls_o, pair_o, order_o, starts_o, simple_o, pos_o, code_o};
+    int got = 0;
+    PyObject *result = NULL;
+    for (; got < 8; got++) {
+        int flags = PyBUF_C_CONTIGUOUS | (got >= 5 ? PyBUF_WRITABLE : 0);
+        if (PyObject_GetBuffer(objs[got], held[got], flags) < 0) goto done;
+    }
+    Py_ssize_t lines = simple.len;
+    if (cls.len != 256 || pair.len != 256 || order.len != 256 || starts.len != 8 * (lines + 1)
+        || (pos.itemsize != 4 && pos.itemsize != 8) || pos.len / pos.itemsize != code.len) {
+        PyErr_SetString(PyExc_ValueError, "scan: tables of 256 bytes, starts (lines + 1,) int64, "
+                        "tok_pos int32 or int64 of tok_code's length");
+        goto done;
+    }
+    Py_ssize_t count;
+    Py_BEGIN_ALLOW_THREADS
+    count = scan_text((const uint8_t *)raw.buf, raw.len, (const uint8_t *)cls.buf,
+                      (const uint8_t *)pair.buf, (const uint8_t *)order.buf, &k,
+                      (const int64_t *)starts.buf, lines, (uint8_t *)simple.buf, pos.buf,
+                      (int)pos.itemsize, (uint8_t *)code.buf, code.len);
+    Py_END_ALLOW_THREADS
+    if (count < 0) {
+        PyErr_SetString(PyExc_ValueError, "scan: more tokens than tok_code holds");
+        goto done;
+    }
+    result = PyLong_FromSsize_t(count);
+done:
+    for (int i = 0; i < got; i++) PyBuffer_Release(held[i]);
+    return result;
+}
+
 static PyMethodDef splice_methods[] = {
     {"parse_numbers", parse_numbers, METH_VARARGS,
      "parse_numbers(region, out) -> count (-1 not plain numbers, -2 beyond the exact path, "
@@ -332,6 +475,9 @@ static PyMethodDef splice_methods[] = {
      "splice(region, p, q, units, res, flags, letters) -> bytes (GIL released)."},
     {"records", records, METH_VARARGS,
      "records(nums, lines, frags, tails, tail_id, first, head) -> bytes: JSON point records."},
+    {"scan", scan, METH_VARARGS,
+     "scan(raw, cls, pair, order, codes, starts, simple, tok_pos, tok_code) -> tokens (GIL "
+     "released)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -1,4 +1,4 @@
-r"""One numpy pass over the whole program text: which lines are *simple*, and where their words are.
+r"""One pass over the whole program text: which lines are *simple*, and where their words are.
 
 A simple line (the bulk of CAM output) holds, in this order, an optional N word, an optional
 G0 / G1, one or more words of the machine's axes and an optional F, any case, with numbers
@@ -18,6 +18,10 @@ scan; reading the run finds it (np.fromstring stops there) and sends its line to
 
 The scan also keeps, for the run paths of the interpreter and the writer, the offset and class
 of every letter of those classes and of every line feed.
+
+The pass is `_text.scan` (C, one loop over the bytes with these tables, the GIL released) where
+the extension was built, else numpy passes over chunks of lines (`TextScan._chunk`), which are
+the tests' reference: 0.16-0.20 s against 0.29-0.37 s for a 10^6-line text.
 """
 
 from __future__ import annotations
@@ -126,6 +130,15 @@ def _order_table() -> np.ndarray:
 _PAIR = _pair_table()
 _PAIR_BYTES = _PAIR.tobytes()
 _ORDER = _order_table()
+_ORDER_BYTES = _ORDER.tobytes()
+#: the codes the C scan works with, in the order it takes them
+_CODES = (C_BLANK, C_LF, C_DIGIT, C_DOT, C_N, C_G, C_AXIS, P_DOT_END, P_BLANK_NUM, P_BAD, O_BAD,
+          O_CHECK)  # fmt: skip
+
+try:  # the compiled scan (solver/gcode/_text.c); the numpy passes else
+    from solver.gcode import _text  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - a build without the C extension
+    _text = None
 
 
 def text_bytes(text: str) -> bytes:
@@ -145,7 +158,8 @@ class TextScan:
     machine axes) and line feeds of the text in order, ending with a line feed at offset
     len(text) (a sentinel)."""
 
-    def __init__(self, text: str, axes: tuple[str, ...]) -> None:
+    def __init__(self, text: str, axes: tuple[str, ...], compiled: bool = True) -> None:
+        """`compiled`: the C scan where it was built (`_text.scan`), else the numpy passes."""
         self.text = text
         self.raw = text_bytes(text)
         buf = np.frombuffer(self.raw, dtype=np.uint8)
@@ -181,6 +195,12 @@ class TextScan:
         simple = np.zeros(lines, dtype=bool)
         at = 0
         la = 0
+        if _text is not None and compiled:
+            # one pass over the bytes with the GIL released; the numpy passes below are its
+            # reference (tests/solver/gcode/test_scan_kernel.py)
+            at = _text.scan(raw, self._cls_bytes, _PAIR_BYTES, _ORDER_BYTES, _CODES, starts,
+                            simple.view(np.uint8), self.tok_pos[:-1], self.tok_code[:-1])
+            la = lines
         while la < lines:
             a = int(starts[la])
             lz = int(np.searchsorted(starts, a + _CHUNK))
