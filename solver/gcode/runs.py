@@ -17,13 +17,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from solver.gcode.scan import AXIS_ORDER, C_AXIS, C_F, C_G, C_LF, NUMBERS_ONLY, TextScan
+# _text: the compiled scan, number reader and formatter (solver/gcode/_text.c), None where the
+# extension was not built (numpy's code then); imported once, by the scan
+from solver.gcode.scan import AXIS_ORDER, C_AXIS, C_F, C_G, C_LF, NUMBERS_ONLY, TextScan, _text
 from solver.threads import thread_map
-
-try:  # the compiled number reader and formatter (solver/gcode/_text.c); numpy's else
-    from solver.gcode import _text  # type: ignore[attr-defined]
-except ImportError:  # pragma: no cover - only in an unbuilt source tree
-    _text = None
 
 if TYPE_CHECKING:
     from solver.gcode.blocks import Block

@@ -135,9 +135,9 @@ _ORDER_BYTES = _ORDER.tobytes()
 _CODES = (C_BLANK, C_LF, C_DIGIT, C_DOT, C_N, C_G, C_AXIS, P_DOT_END, P_BLANK_NUM, P_BAD, O_BAD,
           O_CHECK)  # fmt: skip
 
-try:  # the compiled scan (solver/gcode/_text.c); the numpy passes else
+try:  # the compiled scan, number reader and formatter (solver/gcode/_text.c); numpy's else
     from solver.gcode import _text  # type: ignore[attr-defined]
-except ImportError:  # pragma: no cover - a build without the C extension
+except ImportError:  # pragma: no cover - only in an unbuilt source tree
     _text = None
 
 
