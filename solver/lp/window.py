@@ -23,7 +23,7 @@ joint optimum the per-point optimum.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -318,6 +318,13 @@ def _l1_determined(
                   sp.vstack([Ef, Hf], format="csr"), np.concatenate([ef, gf]), Gf, hf,
                   lb[free], ub[free])  # fmt: skip
     z = solve_l1_split(stage, backend)
+    if z is None and hf.size:
+        # The fixed values come from the phase-1 solution, whose rules hold to the interior-point
+        # solver's accuracy: a rule from a fixed variable to a free one pinned by its bounds can
+        # miss by ~1e-10 (seen on a 100,000-hole cycle), within DIR_TOL, below which a step
+        # counts as kept everywhere else. Only then are those rows given DIR_TOL; without it
+        # the caller would fall back to the whole LP (500,000 variables: minutes of simplex).
+        z = solve_l1_split(replace(stage, h=hf + tol), backend)
     if z is None:
         return None
     d = xv.copy()

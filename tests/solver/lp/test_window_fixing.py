@@ -84,3 +84,57 @@ def test_a_window_whose_points_are_all_determined(monkeypatch: pytest.MonkeyPatc
     whole = solve(p)
     assert objective(p, fixed.delta) == pytest.approx(objective(p, whole.delta), rel=1e-9)
     np.testing.assert_allclose(fixed.delta, whole.delta, atol=1e-9)
+
+
+@pytest.mark.parametrize("miss, kept", [(5e-10, True), (5e-9, False)])
+def test_a_rule_missed_within_dir_tol_by_the_fixed_values_is_absorbed(
+    miss: float, kept: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The fixed values come from an interior-point phase 1: a rule from a fixed variable to a
+    # free one pinned by its bounds (a point before any position is known: bounds 0) can miss
+    # by ~1e-10, as on a 100,000-hole cycle. Within DIR_TOL the fixing still answers, the rule
+    # kept to DIR_TOL as everywhere else; beyond it, it gives up as before (the whole LP decides).
+    from solver.lp import CompensationLP
+    from solver.lp.direction import DIR_TOL
+
+    rng = np.random.default_rng(8)
+    N, n = 150, 2
+    nominal = np.zeros((N, n))
+    nominal[120:, 0] = np.arange(1.0, 31.0)  # idle, then up: the idle steps may only go up
+    nominal[:, 1] = np.cumsum(rng.uniform(0.5, 1.0, N))
+    A = np.zeros((N, n, n))
+    A[:, 0, 0] = 1.0
+    A[:, 1, 1] = rng.uniform(0.5, 1.5, N)
+    A[:, 1, 0] = rng.uniform(-0.5, 0.5, N)
+    b = np.stack([0.01 * np.sin(np.arange(N) / 3.0), 0.01 * rng.normal(size=N)], axis=1)
+    box = np.full((N, n), 0.05)
+    lower, upper = -box, box.copy()
+    A[0] = 0.0  # the first point: no equations, no correction
+    lower[0] = upper[0] = 0.0
+    p = CompensationLP(A, b, np.ones(n), np.full(n, 1e-9), np.ones(n), lower, upper, nominal,
+                       True, "monotone")  # fmt: skip
+    seen: list[tuple[Any, ...]] = []
+    orig = window._l1_determined
+
+    def spy(*args):  # type: ignore[no-untyped-def]
+        seen.append(args)
+        return orig(*args)
+
+    monkeypatch.setattr(window, "_l1_determined", spy)
+    solve(p)
+    args = next(list(a) for a in seen if np.asarray(a[1])[0] == 0)  # the window from point 0
+    d0 = orig(*args)
+    assert d0 is not None and d0[0] == 0.0 and d0[1] == 0.0
+    # targets of point 1 that fix its axis-0 correction just below point 0's (the rule: up)
+    Ept, rhs, row_point = args[2], np.array(args[3]), np.asarray(args[4])
+    rows = np.flatnonzero(row_point == 1)
+    x1 = np.array([-miss, d0[3]])
+    rhs[rows] = Ept[rows][:, 2:4] @ x1
+    args[3] = rhs
+    d = orig(*args)
+    if not kept:
+        assert d is None
+        return
+    assert d is not None
+    assert d[2] == pytest.approx(-miss, rel=1e-6) and d[0] == 0.0
+    assert d[0] - d[2] <= DIR_TOL
