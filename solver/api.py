@@ -225,14 +225,24 @@ def _cycle_runs(kind: Array) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), ends.tolist(), strict=True))
 
 
-def _cycle_holds(machine: Machine, kind: Array) -> tuple[Array | None, Array | None]:
-    """The canned-cycle condition for the optimized LP: hold rules (N-1, n) that keep the rotary
-    correction of the point before each cycle on all its holes (a cycle line cannot carry rotary
-    words), and imposed zero rotary corrections (N, n, NaN = free) for a cycle at the very
-    start, before which no rotary correction exists. (None, None) without cycles."""
+def _cycle_holds(
+    machine: Machine, kind: Array, drill: Array
+) -> tuple[Array | None, Array | None, Array | None]:
+    """The canned-cycle conditions for the optimized LP.
+
+    Returns hold rules (N-1, n) that keep the rotary correction of the point before each cycle
+    on all its holes (a cycle line cannot carry rotary words); imposed zero rotary corrections
+    (N, n, NaN = free) for a cycle at the very start, before which no rotary correction exists;
+    and free steps (N-1, n): the drill axis (`drill`, (N,), -1 off the holes) from one hole to
+    the next, which the direction rules must not treat as idle although both holes have the
+    same depth: the tool retracts after a hole and plunges into the next one, so a change of
+    the depth correction between holes reverses nothing. Without that, the holes of one depth
+    would form one idle run of the drill axis as long as the cycle, and its monotone rule would
+    couple every hole into one problem (30 s and more at 10^5 holes). (None, None, None)
+    without cycles."""
     runs = _cycle_runs(kind)
     if not runs:
-        return None, None
+        return None, None, None
     rotary = np.array([a.rotary for a in machine.axis_list()])
     n_pts = len(kind)
     holds = np.zeros((max(n_pts - 1, 0), len(rotary)), dtype=bool)
@@ -242,7 +252,10 @@ def _cycle_holds(machine: Machine, kind: Array) -> tuple[Array | None, Array | N
             zero[:end, rotary] = 0.0
         else:
             holds[start - 1 : end - 1, rotary] = True  # steps before -> start, ..., end-2 -> end-1
-    return holds, (zero if np.isfinite(zero).any() else None)
+    free = np.zeros_like(holds)
+    step = np.flatnonzero((drill[:-1] >= 0) & (drill[:-1] == drill[1:]))
+    free[step, drill[step]] = True
+    return holds, (zero if np.isfinite(zero).any() else None), (free if free.any() else None)
 
 
 def _cycle_rotary(machine: Machine, kind: Array, first: Outcome) -> Array | None:
@@ -303,10 +316,10 @@ def compensate_program(
     step = None if progress is None else (lambda f: progress(0.1 + 0.7 * f))
     if strategy == "optimized":
         # one solve: the cycle condition enters the LP as hold rules
-        holds, zero = _cycle_holds(machine, prog.kind)
+        holds, zero, free = _cycle_holds(machine, prog.kind, prog.drill_axes())
         outcome = compensate_points(
             machine, prog.positions, processes, index, strategy, settings, known, step, zero,
-            holds,
+            holds, free,
         )  # fmt: skip
     else:
         outcome = compensate_points(

@@ -278,6 +278,7 @@ def compensate_points(
     progress: Callable[[float], None] | None = None,
     fixed: Array | None = None,
     hold_steps: Array | None = None,
+    free_steps: Array | None = None,
 ) -> Outcome:
     """Compensate N points: commands (N, n) mm / deg; point k uses processes[index[k]].
 
@@ -287,6 +288,8 @@ def compensate_points(
     rotary axes at canned-cycle holes, whose lines cannot carry rotary words).
     `hold_steps` (N-1, n) bool: optimized only, steps over which the correction must not change
     (the LP's hold rules; e.g. the rotary axes over a canned cycle's holes).
+    `free_steps` (N-1, n) bool: optimized only, steps without a direction rule whatever the idle
+    policy (a canned cycle's drill axis between two holes: it retracts and plunges in between).
     `progress(fraction)` is called after each step (a service uses it to stop at a deadline).
     """
     if strategy not in ("optimized", "regular"):
@@ -359,6 +362,16 @@ def compensate_points(
         A[:, :, still] = 0.0
         lower[:, still] = 0.0
         upper[:, still] = 0.0
+        if still.any() and n_pts > 1:
+            # with every correction 0 their direction rules hold by the bounds; as rules (a hold
+            # over the whole program: no motion to continue) they would keep every repair
+            # window from ending before the program does
+            free_steps = np.zeros((n_pts - 1, q0.shape[1]), dtype=bool) if free_steps is None \
+                else np.array(free_steps, dtype=bool)
+            free_steps[:, still] = True
+            if hold_steps is not None:  # a canned cycle's hold is implied as well
+                hold_steps = np.array(hold_steps, dtype=bool)
+                hold_steps[:, still] = False
     # rows that no point's process keeps are zero everywhere: the LP leaves them out
     rows = np.flatnonzero(np.any(relevant, axis=0)) if n_pts else np.arange(6)
     every = rows.size == 6  # no copies of the (N, 6, n) arrays then
@@ -394,7 +407,8 @@ def compensate_points(
     if strategy == "optimized" and n_pts:
         # the direction rules of the path: the same for every step
         rules = lp.direction.step_rules(nominal, settings.idle_axes,
-                                        settings.direction_constraints, hold_steps)  # fmt: skip
+                                        settings.direction_constraints, hold_steps,
+                                        free_steps)  # fmt: skip
     # a program without motion has nothing to solve (and the LP layer wants a toolpath)
     for iterations in range(1, MAX_ITERATIONS + 1 if n_pts else 1):
         b = _rhs(A, delta, residual_f, relevant)
@@ -403,7 +417,7 @@ def compensate_points(
             problem = lp.CompensationLP(
                 A_lp, b if every else b[:, rows], scale[rows], tol[rows],
                 settings.weights, lower, upper, nominal,
-                settings.direction_constraints, settings.idle_axes, hold_steps,
+                settings.direction_constraints, settings.idle_axes, hold_steps, free_steps,
             )  # fmt: skip
             # After the first step only what is not settled is solved again: the points the
             # previous step settled keep their correction, except in the general solver's

@@ -105,6 +105,15 @@ class Program:
         self.units: str = data.units  #: "mm" or "inch", as the program starts
         self._released: str | None = None  #: the text of a released scan
 
+    def drill_axes(self) -> np.ndarray:
+        """(N,) int8: the drill axis (index into `axes`) of each canned-cycle hole, -1 at every
+        other point."""
+        out = np.full(self.kind.shape[0], -1, dtype=np.int8)
+        for b in self._data.blocks:
+            if b.cycle is not None and b.count > 0:
+                out[b.first : b.first + b.count] = b.cycle.drill
+        return out
+
     def release_scan(self) -> None:
         """Free the text scan (bytes, token offsets and classes: about 85 MB at 10^6 lines)
         while the points are compensated; `write` makes it again from the text (the same

@@ -14,6 +14,12 @@ d = delta[k+1, i] - delta[k, i] (the change of correction). Then:
     no new reversal: the backlash side of the drive stays loaded the same way. An axis that
     never moves has no direction to continue and gets "hold".
 
+Two kinds of steps override the policy (the caller marks them, `step_rules`): hold steps
+(d == 0 whatever the policy and also with the rules off: a canned cycle's rotary axes) and free
+steps (no rule at all: a canned cycle's drill axis between two holes, which is not idle there
+although both points sit at the same depth: it retracts after one hole and plunges into the
+next, so a change of correction between them reverses nothing).
+
 Every rule is encoded per (step, axis) as  sign * (const + d) >= 0  (sign in {-1, 0, +1}, sign 0 =
 no inequality; const = s for moving steps and 0 for monotone idle steps) or as a hold d == 0.
 """
@@ -48,14 +54,24 @@ def step_rules(
     policy: str,
     enabled: bool = True,
     hold_steps: np.ndarray | None = None,
+    free_steps: np.ndarray | None = None,
 ) -> StepRules:
     """Build the rules of every step from the nominal positions (N, n).
 
     hold_steps: (N-1, n) bool, steps whose correction must not change whatever the policy and
     even with the direction rules off (a canned cycle's holes keep the rotary correction of the
     point before the cycle: its lines cannot carry rotary words).
+    free_steps: (N-1, n) bool, steps without a rule whatever the policy (a canned cycle's drill
+    axis from one hole to the next: it retracts and plunges in between). A hold step stays held.
     """
     rules = _policy_rules(nominal, policy, enabled)
+    if free_steps is not None and np.any(free_steps):
+        free = np.asarray(free_steps, dtype=bool)
+        rules = StepRules(
+            sign=np.where(free, 0, rules.sign).astype(np.int8),
+            const=np.where(free, 0.0, rules.const),
+            hold=rules.hold & ~free,
+        )
     if hold_steps is None or not np.any(hold_steps):
         return rules
     extra = np.asarray(hold_steps, dtype=bool)

@@ -154,7 +154,7 @@ def solve(
     `factorize` of this problem's A, row_scale and weights with these rank_tol and sigma_floor,
     to reuse over solves that change only b (checked for shape and settings, not recomputed).
     rules: the problem's `direction.step_rules` (of its nominal, idle_policy,
-    direction_constraints and hold_steps), to reuse over solves of the same path.
+    direction_constraints, hold_steps and free_steps), to reuse over solves of the same path.
     Raises OptionsError on bad input, SolverError if a backend fails.
     """
     if backend not in BACKENDS:
@@ -182,7 +182,7 @@ def solve(
         raise OptionsError("factor was computed for another A, row_scale, weights or tolerance")
     if rules is None:
         rules = direction.step_rules(p.nominal, p.idle_policy, p.direction_constraints,
-                                     p.hold_steps)  # fmt: skip
+                                     p.hold_steps, p.free_steps)  # fmt: skip
     elif rules.sign.shape != (max(N - 1, 0), n):
         raise OptionsError(f"rules must be of {N} points and {n} axes")
     kept = np.zeros(N, dtype=bool)

@@ -32,6 +32,8 @@ class CompensationLP:
     idle_policy: "monotone" | "hold" | "free", what an idle axis may do (see `solver.lp.direction`).
     hold_steps: (N-1, n) bool or None, steps whose correction must stay the same (d == 0), also
         with direction_constraints off.
+    free_steps: (N-1, n) bool or None, steps without a direction rule whatever idle_policy (a
+        canned cycle's drill axis between two holes); a hold step stays held.
     """
 
     A: np.ndarray
@@ -45,6 +47,7 @@ class CompensationLP:
     direction_constraints: bool = True
     idle_policy: str = "monotone"
     hold_steps: np.ndarray | None = None
+    free_steps: np.ndarray | None = None
 
 
 @dataclass
@@ -132,11 +135,16 @@ def validate(problem: CompensationLP) -> CompensationLP:
         raise OptionsError(
             f"idle_policy must be one of {IDLE_POLICIES}, got {problem.idle_policy!r}"
         )
-    hold_steps = None
-    if problem.hold_steps is not None:
-        hold_steps = np.asarray(problem.hold_steps)
-        if hold_steps.shape != (N - 1, n) or hold_steps.dtype != bool:
-            raise OptionsError(f"hold_steps must be a bool array of shape {(N - 1, n)}")
+    steps: dict[str, np.ndarray | None] = {}
+    for name in ("hold_steps", "free_steps"):
+        given = getattr(problem, name)
+        if given is None:
+            steps[name] = None
+            continue
+        arr = np.asarray(given)
+        if arr.shape != (N - 1, n) or arr.dtype != bool:
+            raise OptionsError(f"{name} must be a bool array of shape {(N - 1, n)}")
+        steps[name] = arr
     return CompensationLP(
         A=A,
         b=b,
@@ -148,5 +156,6 @@ def validate(problem: CompensationLP) -> CompensationLP:
         nominal=nominal,
         direction_constraints=bool(problem.direction_constraints),
         idle_policy=problem.idle_policy,
-        hold_steps=hold_steps,
+        hold_steps=steps["hold_steps"],
+        free_steps=steps["free_steps"],
     )

@@ -10,6 +10,7 @@ import pytest
 from solver import api
 from solver.commanded import first_commanded_lines
 from solver.errors import OptionsError, ProcessError
+from solver.gcode.program import KIND_HOLE
 
 PROGRAM = """G21 G90
 G0 Z50
@@ -128,3 +129,57 @@ def test_tilted_drilling_cycles_are_written_and_run(machine: api.Machine, strate
     for p in holes:
         target = np.array([p.axes[a] + p.correction[a] for a in ("X", "Y")])
         assert np.any(np.all(np.abs(run.points[:, :2] - target) < 1e-4 + 0.5e-4, axis=1))
+
+
+def _alternating_cycle(holes: int, plane: str = "G17") -> str:
+    """A drilling cycle whose holes alternate between two far-apart positions at one depth
+    (G17: X, drilling along Z; G18: X, drilling along Y)."""
+    if plane == "G17":
+        first, fmt = "G98 G81 X-100 Y0 Z-15 R2 F150", "X{x} Y0"
+        setup = "G0 X-100 Y0 Z20 B30 C90"
+    else:
+        first, fmt = "G98 G81 X-100 Z0 Y-15 R2 F150", "X{x} Z0"
+        setup = "G0 X-100 Z0 Y20 B30 C90"
+    lines = [fmt.format(x=100 if i % 2 else -100) for i in range(1, holes)]
+    return "\n".join(["G21 G90 G94", "G0 X0 Y0 Z50 B0 C0", plane, setup,
+                      "(VECOMP PROCESS=drilling)", first, *lines, "G80", "G0 Z50",
+                      "G1 X80 B31 C91 F500", "M2", ""])  # fmt: skip
+
+
+@pytest.mark.parametrize("plane, drill", [("G17", "Z"), ("G18", "Y")])
+def test_the_drill_axis_is_free_between_holes(machine: api.Machine, plane: str, drill: str
+                                              ) -> None:  # fmt: skip
+    """Between two holes of a cycle the drill axis retracts and plunges: its rule there is
+    none (exactly the hole-to-hole steps of that axis), so each hole takes its own depth
+    correction. The holes alternate between two depth errors: under a rule they would have had
+    to be monotone. rs274 runs the result with no new reversal of any axis."""
+    from solver.api import _cycle_holds
+    from solver.gcode import read_program
+    from tests.solver.gcode.rs274 import run_rs274
+
+    text = _alternating_cycle(8, plane)
+    prog = read_program(text, machine.axis_names)
+    _, _, free = _cycle_holds(machine, prog.kind, prog.drill_axes())
+    assert free is not None
+    holes = np.flatnonzero(prog.kind == KIND_HOLE)
+    expected = np.zeros_like(free)
+    expected[holes[:-1], machine.axis_names.index(drill)] = True  # hole k -> hole k + 1
+    np.testing.assert_array_equal(free, expected)
+    out = api.compensate_program(text, machine, "optimized",
+                                 options=api.CompensateOptions(provenance=False))
+    depth = np.array([p.correction[drill] for p in out.points if p.line >= 6 and p.line <= 13])
+    assert depth.size == 8
+    steps = np.diff(depth)
+    assert np.all(np.abs(steps) > 1e-4) and np.all(steps[1:] * steps[:-1] < 0)  # alternates
+    before, after = run_rs274(text), run_rs274(out.program)
+    assert before.ok and after.ok, (before.error, after.error)
+
+    def reversals(points: np.ndarray) -> np.ndarray:
+        d = np.diff(points[:, :3], axis=0)
+        count = np.zeros(3, dtype=int)
+        for i in range(3):
+            s = np.sign(d[np.abs(d[:, i]) > 1e-9, i])
+            count[i] = int(np.sum(s[1:] != s[:-1]))
+        return count
+
+    np.testing.assert_array_equal(reversals(after.points), reversals(before.points))

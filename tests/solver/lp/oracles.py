@@ -64,8 +64,12 @@ def block_l1_highs(
     return (x[:v] - x[v:]).reshape(K, n)
 
 
-def direction_matrix(nominal: np.ndarray, policy: str) -> tuple[sp.csr_matrix, np.ndarray]:
-    """The direction rule as G vec(d) <= h (holds as two inequalities), by explicit loops."""
+def direction_matrix(
+    nominal: np.ndarray, policy: str, free: np.ndarray | None = None
+) -> tuple[sp.csr_matrix, np.ndarray]:
+    """The direction rule as G vec(d) <= h (holds as two inequalities), by explicit loops.
+
+    free: (N-1, n) bool, steps that get no rule (a canned cycle's drill axis between holes)."""
     N, n = nominal.shape
     rows: list[tuple[int, int, float]] = []
     rhs: list[float] = []
@@ -81,6 +85,8 @@ def direction_matrix(nominal: np.ndarray, policy: str) -> tuple[sp.csr_matrix, n
         s = np.diff(nominal[:, i])
         moving = [j for j in range(N - 1) if abs(s[j]) > EPS]
         for k in range(N - 1):
+            if free is not None and free[k, i]:
+                continue
             if abs(s[k]) > EPS:
                 add(k, i, float(np.sign(s[k])), float(s[k]))
                 continue

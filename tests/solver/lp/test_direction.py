@@ -332,3 +332,35 @@ def test_window_feasible_tolerance() -> None:
         # point 1 >= -1 reaches >= -2 at point 2, frozen eps below that
         delta = np.array([[-1.0], [0.0], [-2.0 - eps]])
         assert window_feasible(rules, lower, upper, delta, 1, 2) == ok
+
+
+@pytest.mark.parametrize("policy", ["monotone", "hold", "free"])
+def test_free_steps_drop_their_rule_and_leave_the_others(policy: str) -> None:
+    # a canned cycle's drill axis between holes: no rule there whatever the policy; every other
+    # step keeps the rule it has without free steps, and a step both held and free stays held
+    rng = np.random.default_rng(5)
+    nominal = np.cumsum(rng.choice([-1.0, 0.0, 0.0, 1.0], size=(40, 3)), axis=0)
+    free = rng.random((39, 3)) < 0.3
+    hold = np.zeros((39, 3), dtype=bool)
+    hold[10:14, 1] = True
+    base = step_rules(nominal, policy, True, hold)
+    r = step_rules(nominal, policy, True, hold, free)
+    only = free & ~hold
+    assert np.all(r.sign[only] == 0) and np.all(r.const[only] == 0) and not r.hold[only].any()
+    for f in ("sign", "const", "hold"):
+        np.testing.assert_array_equal(getattr(r, f)[~only], getattr(base, f)[~only])
+    assert r.hold[hold].all()
+    # a free step is never a violation, whatever its change of correction
+    delta = np.zeros((40, 3))
+    delta[1::2] = 10.0
+    assert not violations(r, delta)[only].any()
+
+
+def test_free_steps_of_the_wrong_shape_are_an_options_error() -> None:
+    from dataclasses import replace
+
+    p = reversing_path(np.random.default_rng(1), 20)
+    with pytest.raises(OptionsError, match="free_steps"):
+        solve(replace(p, free_steps=np.zeros((20, 5), dtype=bool)))
+    with pytest.raises(OptionsError, match="free_steps"):
+        solve(replace(p, free_steps=np.zeros((19, 5))))

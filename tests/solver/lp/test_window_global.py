@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -58,3 +60,44 @@ def test_idle_policies_differ_on_an_idle_stretch() -> None:
     # Each policy constrains at least as much as the previous one.
     assert f["free"] <= f["monotone"] * (1 + 1e-9)
     assert f["monotone"] <= f["hold"] * (1 + 1e-9)
+
+
+def _free_stretch(p: CompensationLP, axis: int) -> np.ndarray:
+    """(N-1, n) bool: the idle steps of `axis` (its idle stretch) marked free."""
+    free = np.zeros((p.nominal.shape[0] - 1, p.nominal.shape[1]), dtype=bool)
+    free[:, axis] = np.abs(np.diff(p.nominal[:, axis])) <= 1e-12
+    assert free[:, axis].sum() > 50
+    return free
+
+
+@pytest.mark.parametrize("policy", ["monotone", "hold"])
+def test_free_steps_match_the_global_lp_without_their_rules(policy: str) -> None:
+    """Steps marked free (a canned cycle's drill axis between holes) carry no rule: the repair
+    equals the global LP whose rule matrix leaves exactly those steps out, and is no worse than
+    the same path with the idle stretch under its policy."""
+    for seed in _instances(policy, 3):
+        p = _path(seed, policy)
+        free = _free_stretch(p, seed % 5)
+        G, h = direction_matrix(p.nominal, policy, free)
+        ref = block_l1_highs(p.A, p.b, p.weights, p.lower, p.upper, G, h)
+        assert ref is not None
+        sol = solve(replace(p, free_steps=free))
+        f, f_ref = objective(p, sol.delta), objective(p, ref)
+        assert abs(f - f_ref) <= 1e-9 * f_ref, (seed, f, f_ref)
+        assert np.all(G @ sol.delta.reshape(-1) <= h + 1e-9)
+        f_policy = objective(p, solve(p).delta)
+        assert f <= f_policy * (1 + 1e-9)
+
+
+def test_free_steps_leave_the_idle_stretch_unconstrained() -> None:
+    """Under "hold" an idle stretch keeps one correction; marked free, its corrections follow
+    their own optimum there (they differ from step to step)."""
+    seed = _instances("hold", 1)[0]
+    p = _path(seed, "hold")
+    axis = seed % 5
+    free = _free_stretch(p, axis)
+    held = solve(p).delta[:, axis]
+    loose = solve(replace(p, free_steps=free)).delta[:, axis]
+    idle = np.flatnonzero(free[:, axis])
+    assert np.ptp(held[idle]) <= 1e-9  # one value over the held stretch
+    assert np.ptp(loose[idle]) > 1e-6
