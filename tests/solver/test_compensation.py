@@ -251,6 +251,43 @@ def test_axes_that_never_move_get_no_correction_unless_free() -> None:
     assert not free.flags["uncompensable"].any()
 
 
+def test_axes_that_never_move_carry_no_rules_and_do_not_couple_the_path(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Their corrections are 0 by the bounds, so their rules (a hold over the whole program, or
+    a canned cycle's rotary hold) are left out: every idle run is then one of a moving axis,
+    and the result is the one with the rules (which the bounds imply)."""
+    import solver.lp as lp
+    from solver.lp.direction import step_rules
+
+    m = machine_from_dict(demo_dict())
+    cmd = _path(60)
+    cmd[:, 3], cmd[:, 4] = 25.0, 40.0
+    seen: list[object] = []
+    orig = lp.solve
+
+    def spy(problem, **kw):  # type: ignore[no-untyped-def]
+        seen.append(kw["rules"])
+        return orig(problem, **kw)
+
+    monkeypatch.setattr(lp, "solve", spy)
+    holds = np.zeros((59, 5), dtype=bool)
+    holds[10:20, 3:] = True  # as a cycle's rotary hold would be
+    out = compensate_points(m, cmd, [FACE], np.zeros(60, int), "optimized", hold_steps=holds)
+    rules = seen[0]
+    assert not rules.hold[:, 3:].any() and not rules.sign[:, 3:].any()  # type: ignore[attr-defined]
+    full = step_rules(cmd, "monotone", True, holds)
+    assert full.hold[:, 3:].all()  # what they would have had
+    monkeypatch.setattr(lp, "solve", orig)
+    monkeypatch.setattr(lp.direction, "step_rules",
+                        lambda nominal, policy, enabled, hold=None, free=None:
+                        step_rules(nominal, policy, enabled, holds))  # fmt: skip
+    with_rules = compensate_points(m, cmd, [FACE], np.zeros(60, int), "optimized",
+                                   hold_steps=holds)  # fmt: skip
+    np.testing.assert_allclose(out.correction, with_rules.correction, atol=1e-9)
+    assert np.all(out.correction[:, 3:] == 0.0)
+
+
 def test_the_outcome_does_not_depend_on_the_thread_count(monkeypatch: pytest.MonkeyPatch) -> None:
     import solver.compensation as comp
     import solver.lp.fastpath as fp
