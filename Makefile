@@ -7,7 +7,7 @@ HOST ?= 127.0.0.1
 IMAGE ?= localhost/vecomp:dev
 PORT ?= 8000
 
-.PHONY: install run test lint typecheck bench demo openapi image container-smoke clean
+.PHONY: install run test lint typecheck bench bench-drilling demo openapi image container-smoke clean
 
 $(STAMP): pyproject.toml setup.py solver/_chain.c solver/gcode/_text.c solver/lp/_basic.c solver/lp/_svd.c
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,9 @@ typecheck: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m bench.run $(BENCH_ARGS)
+
+bench-drilling: $(STAMP)
+	$(PY) -m bench.drilling $(BENCH_ARGS)
 
 demo: $(STAMP)
 	$(VENV)/bin/vecomp demo -o demo-output

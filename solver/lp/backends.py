@@ -74,6 +74,9 @@ BACKENDS = ("clarabel", "osqp", "highs", "cvxpy")
 # smaller ones in epigraph form (`_epigraph_rows`): measured on a 10^5-line run's stages,
 # 400-3,500 variables: 193 -> 119 ms in all; 100-400 variables: 224 -> 274 ms.
 SPLIT_FORM_MIN = 400
+# Least-squares stages with this many difference equalities (holds) or more have them
+# substituted out before Clarabel (`substitution`); a face pass's ~100 are not worth the setup.
+SUBSTITUTE_MIN = 1000
 TOL = 1e-10
 # Clarabel needs 1e-12 to reach 1e-9 relative objective agreement on degenerate windows
 # (measured 2e-8 at 1e-10, 2e-10 at 1e-12).
@@ -188,6 +191,17 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
         z = _run_highs(*_epigraph_rows(stage))
         return None if z is None else _clip(z[:v], stage)
     lsq_on_clarabel = stage.weights is None and backend in ("clarabel", "highs")
+    if lsq_on_clarabel:
+        from solver.lp import substitution
+
+        pairs = substitution.difference_rows(stage.Aeq.tocsr())
+        if np.count_nonzero(pairs) >= SUBSTITUTE_MIN:
+            sub = substitution.substitute(stage, pairs)
+            if sub is not None:
+                if sub.stage is None:
+                    return None
+                y = solve_stage(sub.stage, backend)
+                return None if y is None else _clip(sub.expand(y), stage)
     # Clarabel gets the LSQ stage in normal-equation form (35 % faster on face-pass windows,
     # same optimum to ~1e-11 relative); the residual-variable form is its fallback
     qp = to_sparse_qp(stage, normal=lsq_on_clarabel)

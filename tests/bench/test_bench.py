@@ -54,3 +54,30 @@ def test_bench_quick_runs_and_prints_figures() -> None:
         assert f"| {path} | 2,000 |" in out
     assert "cvxpy per point (naive)" in out
     assert "targets of issue 5" in out
+
+
+def test_drilling_program_is_one_cycle_of_the_holes_asked_for() -> None:
+    from bench.drilling import drilling_text
+    from solver.gcode.program import KIND_HOLE
+
+    machine = api.load_machine(api.bundled_machines()[DEMO])
+    prog = read_program(drilling_text(450), machine.axis_names, ReadOptions())
+    holes = prog.kind == KIND_HOLE
+    assert np.count_nonzero(holes) == 450 and drilling_text(450).count("G98 G81") == 1
+    z = prog.positions[holes, machine.axis_names.index("Z")]
+    assert np.all(z == z[0])  # one depth
+    lo, hi = machine.limits()
+    assert np.all(prog.positions >= lo) and np.all(prog.positions <= hi)
+
+
+def test_bench_drilling_runs_and_prints_figures() -> None:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if "PYTHONPATH" in env else "")
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench.drilling", "--sizes", "300", "3000"],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "10x the holes (300 -> 3000)" in proc.stdout
+    rows = [line.split() for line in proc.stdout.splitlines()[1:3]]
+    assert [r[0] for r in rows] == ["300", "3000"] and all(float(r[1]) > 0 for r in rows)
