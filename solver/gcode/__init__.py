@@ -109,6 +109,8 @@ class Program:
         """(N,) int8: the drill axis (index into `axes`) of each canned-cycle hole, -1 at every
         other point."""
         out = np.full(self.kind.shape[0], -1, dtype=np.int8)
+        if not np.any(self.kind == KIND_HOLE):
+            return out  # no cycle: the blocks (up to one per line) are not walked
         for b in self._data.blocks:
             if b.cycle is not None and b.count > 0:
                 out[b.first : b.first + b.count] = b.cycle.drill

@@ -5,8 +5,8 @@ a canned cycle's rotary axes over all its holes, 2 rows per hole) tie variables 
 Each chain is one variable plus known offsets: x_i = y_chain + o_i. Written that way the
 problem is the same, with fewer variables and no such rows: an interior-point solver spends
 its iterations on the rows it is given (measured on a 30,000-hole cycle's least-squares stage:
-150,015 variables and 60,000 holds, 2.31 -> 1.40 s, the optimum the same to 2.5e-9 relative,
-the holds then exact).
+150,015 variables and 60,000 holds, 2.2-2.3 s -> 1.4-1.45 s, the optimum the same to 2.5e-9
+relative, the holds then exact).
 
 Only chains that form trees are substituted (a cycle of difference rows may be inconsistent,
 and that is for the solver to find): `substitute` returns None if the rows contain a cycle.
