@@ -75,7 +75,8 @@ BACKENDS = ("clarabel", "osqp", "highs", "cvxpy")
 # 400-3,500 variables: 193 -> 119 ms in all; 100-400 variables: 224 -> 274 ms.
 SPLIT_FORM_MIN = 400
 # Least-squares stages with this many difference equalities (holds) or more have them
-# substituted out before Clarabel (`substitution`); a face pass's ~100 are not worth the setup.
+# substituted out before Clarabel (`substitution`); a face pass's ~100 are not worth it (its
+# captured stages: 14.7 ms per stage substituted, 14.2-16.9 ms whole).
 SUBSTITUTE_MIN = 1000
 TOL = 1e-10
 # Clarabel needs 1e-12 to reach 1e-9 relative objective agreement on degenerate windows
