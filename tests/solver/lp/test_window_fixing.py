@@ -14,6 +14,33 @@ from tests.solver.lp.paths import objective
 from tests.solver.lp.test_chains import _relaxed_path
 
 
+def _square_rows(rng: np.random.Generator, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two rows on two axes at every point (square, full rank: every point determined), the
+    second axis moving forward; nominal (N, 2) gets its axis 1 here."""
+    N = nominal.shape[0]
+    nominal[:, 1] = np.cumsum(rng.uniform(0.5, 1.0, N))
+    A = np.zeros((N, 2, 2))
+    A[:, 0, 0] = 1.0
+    A[:, 1, 1] = rng.uniform(0.5, 1.5, N)
+    A[:, 1, 0] = rng.uniform(-0.5, 0.5, N)
+    b = np.stack([0.01 * np.sin(np.arange(N) / 3.0), 0.01 * rng.normal(size=N)], axis=1)
+    return A, b
+
+
+def _l1_calls(p: Any, monkeypatch: pytest.MonkeyPatch) -> list[tuple[Any, ...]]:
+    """The arguments of every `_l1_determined` call made while solving p."""
+    seen: list[tuple[Any, ...]] = []
+    orig = window._l1_determined
+
+    def spy(*args):  # type: ignore[no-untyped-def]
+        seen.append(args)
+        return orig(*args)
+
+    monkeypatch.setattr(window, "_l1_determined", spy)
+    solve(p)
+    return seen
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_fixing_determined_points_keeps_the_optimum(seed: int, monkeypatch: pytest.MonkeyPatch
                                                      ) -> None:  # fmt: skip
@@ -43,15 +70,8 @@ def test_fixed_values_that_break_a_rule_are_given_up(monkeypatch: pytest.MonkeyP
     # the arguments of a real call, then the same with every target moved by 1: no monotone
     # chain admits the determined values then, so the fixing answers None (the whole LP decides)
     p = _relaxed_path(0)[0]
-    seen: list[tuple[Any, ...]] = []
     orig = window._l1_determined
-
-    def spy(*args):  # type: ignore[no-untyped-def]
-        seen.append(args)
-        return orig(*args)
-
-    monkeypatch.setattr(window, "_l1_determined", spy)
-    solve(p)
+    seen = _l1_calls(p, monkeypatch)
     args = list(seen[0])
     assert orig(*args) is not None
     rhs = np.asarray(args[3])  # (data, idx, Ept, rhs, ...)
@@ -69,12 +89,7 @@ def test_a_window_whose_points_are_all_determined(monkeypatch: pytest.MonkeyPatc
     nominal = np.zeros((N, n))
     nominal[:5, 0] = np.arange(5.0)
     nominal[5:, 0] = 4.0  # idle from here on: monotone
-    nominal[:, 1] = np.cumsum(rng.uniform(0.5, 1.0, N))
-    A = np.zeros((N, n, n))
-    A[:, 0, 0] = 1.0
-    A[:, 1, 1] = rng.uniform(0.5, 1.5, N)
-    A[:, 1, 0] = rng.uniform(-0.5, 0.5, N)
-    b = np.stack([0.01 * np.sin(np.arange(N) / 3.0), 0.01 * rng.normal(size=N)], axis=1)
+    A, b = _square_rows(rng, nominal)
     box = np.full((N, n), 0.05)
     p = CompensationLP(A, b, np.ones(n), np.full(n, 1e-9), np.ones(n), -box, box, nominal,
                        True, "monotone")  # fmt: skip
@@ -101,27 +116,15 @@ def test_a_rule_missed_within_dir_tol_by_the_fixed_values_is_absorbed(
     N, n = 150, 2
     nominal = np.zeros((N, n))
     nominal[120:, 0] = np.arange(1.0, 31.0)  # idle, then up: the idle steps may only go up
-    nominal[:, 1] = np.cumsum(rng.uniform(0.5, 1.0, N))
-    A = np.zeros((N, n, n))
-    A[:, 0, 0] = 1.0
-    A[:, 1, 1] = rng.uniform(0.5, 1.5, N)
-    A[:, 1, 0] = rng.uniform(-0.5, 0.5, N)
-    b = np.stack([0.01 * np.sin(np.arange(N) / 3.0), 0.01 * rng.normal(size=N)], axis=1)
+    A, b = _square_rows(rng, nominal)
     box = np.full((N, n), 0.05)
     lower, upper = -box, box.copy()
     A[0] = 0.0  # the first point: no equations, no correction
     lower[0] = upper[0] = 0.0
     p = CompensationLP(A, b, np.ones(n), np.full(n, 1e-9), np.ones(n), lower, upper, nominal,
                        True, "monotone")  # fmt: skip
-    seen: list[tuple[Any, ...]] = []
     orig = window._l1_determined
-
-    def spy(*args):  # type: ignore[no-untyped-def]
-        seen.append(args)
-        return orig(*args)
-
-    monkeypatch.setattr(window, "_l1_determined", spy)
-    solve(p)
+    seen = _l1_calls(p, monkeypatch)
     args = next(list(a) for a in seen if np.asarray(a[1])[0] == 0)  # the window from point 0
     d0 = orig(*args)
     assert d0 is not None and d0[0] == 0.0 and d0[1] == 0.0
