@@ -42,7 +42,7 @@ even when R^T R is singular.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -78,6 +78,9 @@ SPLIT_FORM_MIN = 400
 # substituted out before Clarabel (`substitution`); a face pass's ~100 are not worth it (its
 # captured stages: 14.7 ms per stage substituted, 14.2-16.9 ms whole).
 SUBSTITUTE_MIN = 1000
+# Least-squares stages of this many variables or more are first solved without their bounds
+# (`_without_loose_bounds`); the bench's windows (up to ~2,200 variables) are not.
+LOOSE_BOUNDS_MIN = 20_000
 TOL = 1e-10
 # Clarabel needs 1e-12 to reach 1e-9 relative objective agreement on degenerate windows
 # (measured 2e-8 at 1e-10, 2e-10 at 1e-12).
@@ -203,6 +206,48 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
                     return None
                 y = solve_stage(sub.stage, backend)
                 return None if y is None else _clip(sub.expand(y), stage)
+        if stage.K * stage.n >= LOOSE_BOUNDS_MIN:
+            y = _without_loose_bounds(stage)
+            if y is not None:
+                return _clip(y, stage)
+    return _solve_general(stage, backend)
+
+
+def _without_loose_bounds(stage: Stage) -> np.ndarray | None:
+    """The least-squares stage solved without its bounds (pinned variables keep theirs): the
+    minimizer found, if it lies within every bound, is one of the bounded stage too (a
+    relaxation's optimum that is feasible for the original is optimal for it). None when it
+    does not (a bound that binds, or one that a singular objective leaves to the solver), or
+    when Clarabel does not finish: the caller then solves the stage with its bounds.
+
+    Large stages only: each finite bound is a row of Clarabel's KKT system, and on a long
+    canned cycle's stage (90,015 variables, 121,000 bound rows beside 60,000 rules) dropping
+    them took 1.45 s to 0.82 s, the objective 1.3e-10 relative lower (no barrier left)."""
+    assert stage.R is not None
+    if stage.R.shape[0] < stage.K * stage.n:
+        # fewer residual rows than variables: the objective is singular, its minimizers
+        # unbounded without the bounds (a face pass at the pole: 100,000 points, 1.2 -> 3.1 s)
+        return None
+    loose = (stage.lb < stage.ub) & (np.isfinite(stage.lb) | np.isfinite(stage.ub))
+    if not loose.any():
+        return None
+    relaxed = replace(stage, lb=np.where(loose, -np.inf, stage.lb),
+                      ub=np.where(loose, np.inf, stage.ub))  # fmt: skip
+    qp = to_sparse_qp(relaxed, normal=True)
+    try:
+        z = _clarabel(qp)  # no fallbacks here: the bounded stage has them
+    except _InaccurateError:
+        return None
+    if z is None:
+        return None
+    y = z[: qp.nd]
+    inside = np.all(y[loose] >= stage.lb[loose]) and np.all(y[loose] <= stage.ub[loose])
+    return y if inside else None
+
+
+def _solve_general(stage: Stage, backend: str) -> np.ndarray | None:
+    """`solve_stage` through the generic sparse form (Clarabel, OSQP or HiGHS' QP path)."""
+    lsq_on_clarabel = stage.weights is None and backend in ("clarabel", "highs")
     # Clarabel gets the LSQ stage in normal-equation form (35 % faster on face-pass windows,
     # same optimum to ~1e-11 relative); the residual-variable form is its fallback
     qp = to_sparse_qp(stage, normal=lsq_on_clarabel)
