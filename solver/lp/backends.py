@@ -52,6 +52,7 @@ import scipy.sparse as sp
 from scipy.optimize import linprog
 
 from solver.errors import OptionsError, SolverError
+from solver.lp import substitution
 
 try:
     # The HiGHS bindings scipy's linprog itself calls (scipy >= 1.15). Calling them directly
@@ -196,8 +197,6 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
         return None if z is None else _clip(z[:v], stage)
     lsq_on_clarabel = stage.weights is None and backend in ("clarabel", "highs")
     if lsq_on_clarabel:
-        from solver.lp import substitution
-
         pairs = substitution.difference_rows(stage.Aeq.tocsr())
         if np.count_nonzero(pairs) >= SUBSTITUTE_MIN:
             sub = substitution.substitute(stage, pairs)
