@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import replace
 
 import numpy as np
 
@@ -535,10 +536,7 @@ class Writer:
                 self.result.inserted_words += 1
         self.r_delta = new_r - cy.r_word
         self.z_delta = new_z - cy.z_word
-        if cy.retract_level_is_r:
-            new_applied[d] = self.r_delta * s + drift[d]
-        else:
-            new_applied[d] = self.il_applied
+        new_applied[d] = self._retract_applied(cy, self.r_delta * s + drift[d])
         self.applied = new_applied
         if not edits and not inserts:
             return text
@@ -588,8 +586,7 @@ class Writer:
         cont = " ".join(text[w.start:w.end] for w in hole)
         outs = []
         for r in range(b.count):
-            one = CycleInfo(cy.drill, cy.r_word, cy.z_word, cy.retract_to_r,
-                            cy.retract_level_is_r, 1, cy.starts_il and r == 0)
+            one = replace(cy, repeats=1, starts_il=cy.starts_il and r == 0)
             sub = Block(b.index, b.first + r, 1, b.event, b.incremental, b.scale, False,
                         b.offset, cycle=one)
             t = first_text if r == 0 else cont
@@ -645,15 +642,22 @@ class Writer:
             written[letter] = new
         self.r_delta = written["R"] - cy.r_word
         self.z_delta = written[dletter] - cy.z_word
-        if cy.retract_level_is_r:
-            if b.incremental:
-                new_applied[d] = self.il_applied + self.r_delta * s
-            else:
-                new_applied[d] = self.r_delta * s + self.drift[d]
-        else:
-            new_applied[d] = self.il_applied
+        r_applied = (self.il_applied + self.r_delta * s if b.incremental
+                     else self.r_delta * s + self.drift[d])  # fmt: skip
+        new_applied[d] = self._retract_applied(cy, r_applied)
         self.applied = new_applied
         return edit.result()
+
+    def _retract_applied(self, cy: CycleInfo, r_applied: float) -> float:
+        """`applied` of the drill axis after a hole, from the R level's (`r_applied`): G99
+        retracts to R; G98 to the higher of the initial level and R as the corrected program
+        has them, which is not always the nominal program's choice: with the two levels closer
+        than their corrections differ (an initial level at R: `Z2` then `G98 G81 ... R2`) the
+        other one can be the higher."""
+        if cy.retract_to_r:
+            return r_applied
+        actual = max(cy.initial + self.il_applied, cy.r_level + r_applied)
+        return actual - max(cy.initial, cy.r_level)
 
 
 def _sticky_holds(want: float, rounded: float, current: float, half: float) -> bool:

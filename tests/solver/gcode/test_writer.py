@@ -153,6 +153,31 @@ def test_cycle_r_and_bottom_move_together_sticky_words_inserted() -> None:
     _assert_moved_by(p, corr, out.text, XYZ)
 
 
+@pytest.mark.parametrize("hole_z", [-0.02, 0.03])
+@pytest.mark.parametrize("g91", [False, True])
+def test_g98_retracts_to_the_higher_level_of_the_corrected_program(hole_z: float, g91: bool
+                                                                   ) -> None:  # fmt: skip
+    """G98 retracts to the higher of the initial level and R. With the tool at R before the
+    cycle the nominal levels tie, and the corrections decide which is higher: the move after
+    the cycle (no Z word: it starts at the retract level) must still land at nominal +
+    correction, in rs274 as in our reader (found by the random-program test: seed 1572)."""
+    from tests.solver.gcode.rs274 import run_rs274
+
+    cycle = "G91 G98 G81 X10 R0 Z-7 F100\nG90 X20" if g91 else "G98 G81 X10 Y0 R2 Z-5 F100\nX20"
+    text = f"G21 G90 G94\nG0 X0 Y0 Z2\n{cycle}\nG80\nG91 G1 X5 F100\nG90\nM2\n"
+    p = read_program(text, XYZ)
+    corr = np.zeros(p.positions.shape)
+    corr[0, 2] = 0.01  # the initial level
+    corr[1:3, 2] = hole_z  # the holes (R moves with them)
+    corr[3] = [0.004, -0.003, 0.005]
+    out = p.write(corr, None).text
+    _assert_moved_by(p, corr, out, XYZ, tol=1e-9)
+    run = run_rs274(out)
+    assert run.ok, run.error
+    target = p.positions[3] + corr[3]
+    assert np.min(np.max(np.abs(run.points[:, :3] - target), axis=1)) < 1e-9, out
+
+
 def test_cycle_repeats_unrolled_when_their_corrections_differ() -> None:
     p = read_program("G0 X0 Y0 Z5\nG91 G81 X1 R-2 Z-1 L3 F100\nG90 G0 Z5\n", XYZ)
     corr = np.zeros(p.positions.shape)
