@@ -75,6 +75,12 @@ BACKENDS = ("clarabel", "osqp", "highs", "cvxpy")
 # smaller ones in epigraph form (`_epigraph_rows`): measured on a 10^5-line run's stages,
 # 400-3,500 variables: 193 -> 119 ms in all; 100-400 variables: 224 -> 274 ms.
 SPLIT_FORM_MIN = 400
+# Epigraph-form L1 stages of fewer variables go to HiGHS without presolve: the 10^5-line
+# program's small windows (stages of 50-150 variables) 2.46 -> 2.12 ms each, the same
+# corrections to 6e-17. The face passes' epigraph stages (300-400 variables) keep it: without
+# it HiGHS ends at other vertices of their degenerate optima (corrections moved by up to 9e-3
+# at equal objective) and is no faster.
+PRESOLVE_MIN = 200
 # Least-squares stages with this many difference equalities (holds) or more have them
 # substituted out before Clarabel (`substitution`); a face pass's ~100 are not worth it (its
 # captured stages: 14.7 ms per stage substituted, 14.2-16.9 ms whole).
@@ -192,8 +198,9 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
         if v >= SPLIT_FORM_MIN:
             z = _run_highs(*_split_columns(stage))
             return None if z is None else _clip(z[:v] - z[v:], stage)
-        # the epigraph LP straight into HiGHS' column-wise form (no SparseQP in between)
-        z = _run_highs(*_epigraph_rows(stage))
+        # the epigraph LP straight into HiGHS' column-wise form (no SparseQP in between);
+        # small ones without presolve (see PRESOLVE_MIN)
+        z = _run_highs(*_epigraph_rows(stage), presolve=v >= PRESOLVE_MIN)
         return None if z is None else _clip(z[:v], stage)
     lsq_on_clarabel = stage.weights is None and backend in ("clarabel", "highs")
     if lsq_on_clarabel:
@@ -467,8 +474,8 @@ def _osqp_lp(qp: SparseQP) -> np.ndarray | None:
 
 def _highs(qp: SparseQP) -> np.ndarray | None:
     """LP qp (P == 0) by HiGHS' dual simplex: z, or None when infeasible."""
-    if _hcore is None:
-        return _highs_linprog(qp)
+    if _hcore is None:  # as the bindings' path would solve it (small stages: no presolve)
+        return _highs_linprog(qp, presolve=qp.nd >= PRESOLVE_MIN)
     s = qp.G.shape[0]
     # rows G then Aeq, as linprog orders them: the same model gives the same vertex
     A = sp.vstack([qp.G, qp.Aeq], format="csc")
@@ -569,12 +576,14 @@ def _run_highs(
     row_up: np.ndarray,
     lb: np.ndarray,
     ub: np.ndarray,
+    presolve: bool = True,
 ) -> np.ndarray | None:
     """min c^T z  s.t.  row_lo <= A z <= row_up, lb <= z <= ub by HiGHS (scipy's bindings).
 
     A: (rows, nz) CSC; bounds may be infinite. Returns z (nz,), or None when HiGHS proves the
     LP infeasible; any other end is a SolverError. The options are the ones linprog passes
-    (method="highs": presolve on, dual simplex, feasibility tolerances TOL, no output). A fresh
+    (method="highs": presolve on unless `presolve` is False, dual simplex, feasibility
+    tolerances TOL, no output). A fresh
     Highs object per call: windows are solved from several threads at once, and HiGHS objects
     are not shared between threads (its run() releases the GIL).
     """
@@ -587,7 +596,7 @@ def _run_highs(
     for key, val in (
         ("output_flag", False),
         ("log_to_console", False),
-        ("presolve", "on"),
+        ("presolve", "on" if presolve else "off"),
         ("simplex_strategy", 1),  # dual simplex, as linprog's method="highs"
         ("primal_feasibility_tolerance", TOL),
         ("dual_feasibility_tolerance", TOL),
@@ -612,7 +621,7 @@ def _run_highs(
     raise SolverError(f"HiGHS ended with status {h.modelStatusToString(status)}")
 
 
-def _highs_linprog(qp: SparseQP) -> np.ndarray | None:
+def _highs_linprog(qp: SparseQP, presolve: bool = True) -> np.ndarray | None:
     """`_highs` through scipy.optimize.linprog, where scipy's HiGHS bindings are not found."""
     res = linprog(
         qp.c,
@@ -622,7 +631,8 @@ def _highs_linprog(qp: SparseQP) -> np.ndarray | None:
         b_eq=qp.beq if qp.Aeq.shape[0] else None,
         bounds=np.column_stack([qp.lb, qp.ub]),
         method="highs",
-        options={"primal_feasibility_tolerance": TOL, "dual_feasibility_tolerance": TOL},
+        options={"primal_feasibility_tolerance": TOL, "dual_feasibility_tolerance": TOL,
+                 "presolve": presolve},
     )
     if res.status == 0:
         return np.asarray(res.x)

@@ -185,7 +185,8 @@ def test_highs_backend_is_the_linprog_epigraph_solution(seed: int) -> None:
     np.testing.assert_array_equal(np.concatenate([qp.h, qp.beq]), row_up)
     np.testing.assert_array_equal(np.concatenate([np.full(qp.h.size, -np.inf), qp.beq]), row_lo)
     np.testing.assert_array_equal(np.stack([lb, ub]), np.stack([qp.lb, qp.ub]))
-    ref = backends._highs_linprog(qp)
+    # linprog with the options the bindings get (small stages: presolve off): the same vertex
+    ref = backends._highs_linprog(qp, presolve=qp.nd >= backends.PRESOLVE_MIN)
     assert ref is not None
     d = solve_stage(stage, "highs")
     assert d is not None
