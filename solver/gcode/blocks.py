@@ -45,13 +45,12 @@ class CycleInfo:
     r_word: float
     z_word: float
     retract_to_r: bool
-    retract_level_is_r: bool  #: after the cycle the drill axis sits at the R level
     repeats: int
     starts_il: bool  #: this block set the initial level (the drill position before it)
     #: nominal initial level and R level of the drill axis, machine units (G98 retracts to the
     #: higher one, which the corrections can change where the two are close)
-    initial: float = 0.0
-    r_level: float = 0.0
+    initial: float
+    r_level: float
 
 
 @dataclass(slots=True)

@@ -798,8 +798,8 @@ class Interpreter:
         pos[d] = retract if reps else pos[d]
         if reps:
             self._emit(rows, reps, KIND_HOLE, ln, KIND_HOLE)
-        info = CycleInfo(d, self.cycle_r, self.cycle_z, self.retract_to_r,
-                         abs(retract - r_level) < 1e-12, reps, starts_il, initial, r_level)
+        info = CycleInfo(d, self.cycle_r, self.cycle_z, self.retract_to_r, reps, starts_il,
+                         initial, r_level)
         self._add_motion(Block(idx, first, reps, EVENT_MOTION, self.incremental, s, False,
                                  self.offset_t, cycle=info, feed=self.feed))
         self.pos = pos
