@@ -33,6 +33,9 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <stdint.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #define MAX_DECIMALS 12
@@ -467,6 +470,295 @@ done:
     return result;
 }
 
+
+/* ---------------------------------------------------------------- canned-cycle hole runs */
+
+/* Python's format_number(value, dec, like) (solver.gcode.numbers) into dst (NUL-terminated):
+ * "%.*f" (glibc's printf rounds the exact binary value half to even, as Python's float
+ * formatting does), never "-0", and the style of `like` (an explicit '+', no '0' before the
+ * point) when like_len > 0. Returns the length, -1 when the text would not fit. */
+static int fmt_number(char *dst, int cap, double value, int dec, const char *like,
+                      Py_ssize_t like_len)
+{
+    char text[400];
+    int len = snprintf(text + 1, sizeof text - 1, "%.*f", dec, value);
+    if (len < 0 || len >= (int)sizeof text - 2) return -1;
+    char *t = text + 1;
+    if (t[0] == '-' && strtod(t, NULL) == 0.0) {
+        t++;
+        len--;
+    }
+    if (like_len > 0) {
+        Py_ssize_t k = 0;
+        while (k < like_len && (like[k] == ' ' || like[k] == '\t')) k++;
+        if (k < like_len && like[k] == '+' && t[0] != '-') {
+            *--t = '+';
+            len++;
+        }
+        while (k < like_len && (like[k] == '+' || like[k] == '-' || like[k] == ' ' ||
+                                like[k] == '\t'))
+            k++;
+        if (k < like_len && like[k] == '.' && dec > 0) {
+            if (t[0] == '0' && t[1] == '.') {
+                t++;
+                len--;
+            } else if ((t[0] == '-' || t[0] == '+') && t[1] == '0' && t[2] == '.') {
+                t[1] = t[0];
+                t++;
+                len--;
+            }
+        }
+    }
+    if (len >= cap) return -1;
+    memcpy(dst, t, (size_t)len + 1);
+    return len;
+}
+
+/* Python's round_to(value, dec): the value format_number prints, read back. */
+static double round_dec(double value, int dec)
+{
+    char text[400];
+    snprintf(text, sizeof text, "%.*f", dec, value);
+    return strtod(text, NULL);
+}
+
+typedef struct {
+    char *data;
+    Py_ssize_t len, cap;
+} out_t;
+
+static int out_put(out_t *o, const char *src, Py_ssize_t n)
+{
+    if (o->len + n > o->cap) {
+        Py_ssize_t cap = o->cap ? o->cap : 4096;
+        while (cap < o->len + n) cap *= 2;
+        char *grown = (char *)realloc(o->data, (size_t)cap);
+        if (!grown) return -1;
+        o->data = grown;
+        o->cap = cap;
+    }
+    memcpy(o->data + o->len, src, (size_t)n);
+    o->len += n;
+    return 0;
+}
+
+typedef struct {
+    Py_ssize_t p, q; /* span replaced (p == q: an insert) */
+    char text[420];
+    int len;
+} edit_t;
+
+/* holes(region, starts, ns, ne, lp, row, col, lower, corr, pos, hole, letters, drift, offset,
+ *       applied, params) -> (bytes | None, changed_lines, inserted_words, r_delta, z_delta)
+ * The lines of a run of simple G90 canned-cycle hole lines written as Writer._cycle_simple
+ * writes each (solver.gcode.writer; the Python loop is the tests' reference), hole by hole:
+ * the words of the hole axes corrected or inserted, R and the bottom word inserted where the
+ * sticky values no longer hold, `applied` (n, float64, updated in place) carried from hole to
+ * hole. region: the run's bytes with endings; starts (k + 1, int64) its line offsets; the axis
+ * words in text order: number start / end and letter offsets, row and machine column (int64);
+ * lower (k, uint8) a line with a lower-case letter; corr, pos (k n, float64) the corrections
+ * and nominal positions; hole, letters (n, uint8) the hole axes and the axis letters; drift,
+ * offset (n, float64). params: (n, d, res, scale, r_word, z_word, retract_to_r, initial,
+ * r_level, il_applied, r_delta, z_delta). None (instead of bytes) when no line changed; the
+ * exception ValueError when a number is too long for this path (the caller then loops). */
+static PyObject *holes(PyObject *self, PyObject *args)
+{
+    PyObject *objs[15];
+    Py_buffer v[15];
+    int got = 0;
+    PyObject *params, *result = NULL;
+    out_t out = {NULL, 0, 0};
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOO", &objs[0], &objs[1], &objs[2], &objs[3],
+                          &objs[4], &objs[5], &objs[6], &objs[7], &objs[8], &objs[9],
+                          &objs[10], &objs[11], &objs[12], &objs[13], &objs[14], &params))
+        return NULL;
+    for (; got < 15; got++) {
+        int flags = PyBUF_C_CONTIGUOUS | (got == 14 ? PyBUF_WRITABLE : 0);
+        if (PyObject_GetBuffer(objs[got], &v[got], flags) < 0) goto done;
+    }
+    long n, d, res, retract_to_r;
+    double s, r_word, z_word, initial, r_level, il_applied, r_delta, z_delta;
+    if (!PyArg_ParseTuple(params, "llldddlddddd", &n, &d, &res, &s, &r_word, &z_word,
+                          &retract_to_r, &initial, &r_level, &il_applied, &r_delta, &z_delta))
+        goto done;
+    const char *region = (const char *)v[0].buf;
+    const int64_t *starts = (const int64_t *)v[1].buf;
+    const int64_t *ns = (const int64_t *)v[2].buf, *ne = (const int64_t *)v[3].buf;
+    const int64_t *lp = (const int64_t *)v[4].buf, *row = (const int64_t *)v[5].buf;
+    const int64_t *col = (const int64_t *)v[6].buf;
+    const uint8_t *lower = (const uint8_t *)v[7].buf;
+    const double *corr = (const double *)v[8].buf, *pos = (const double *)v[9].buf;
+    const uint8_t *hole = (const uint8_t *)v[10].buf, *letters = (const uint8_t *)v[11].buf;
+    const double *drift = (const double *)v[12].buf, *offset = (const double *)v[13].buf;
+    double *applied = (double *)v[14].buf;
+    Py_ssize_t k = v[1].len / 8 - 1, nw = v[2].len / 8;
+    if (n < 1 || n > 6 || d < 0 || d >= n || k < 0 || v[8].len != k * n * 8 ||
+        v[9].len != k * n * 8 || v[14].len != n * 8 || v[7].len != k) {
+        PyErr_SetString(PyExc_ValueError, "holes: inconsistent sizes");
+        goto done;
+    }
+    double half = 0.5 * pow(10.0, (double)-res);
+    long changed = 0, inserted = 0;
+    int too_long = 0;
+    Py_ssize_t w = 0, copied = 0;
+    for (Py_ssize_t r = 0; r < k && !too_long; r++) {
+        Py_ssize_t w0 = w;
+        while (w < nw && row[w] == r) w++;
+        if (w == w0) { /* every simple line has an axis word */
+            PyErr_SetString(PyExc_ValueError, "holes: a line without axis words");
+            goto done;
+        }
+        Py_ssize_t at[6] = {-1, -1, -1, -1, -1, -1};
+        for (Py_ssize_t j = w0; j < w; j++) {
+            if (col[j] < 0 || col[j] >= n) {
+                PyErr_SetString(PyExc_ValueError, "holes: a word of no machine axis");
+                goto done;
+            }
+            at[col[j]] = j;
+        }
+        Py_ssize_t last = w - 1;
+        Py_ssize_t anchor = ne[last];
+        Py_ssize_t start = lp[last];
+        int blank = start == starts[r] || region[start - 1] == ' ' || region[start - 1] == '\t';
+        const char *sep = blank ? " " : "";
+        int low = lower[r] != 0;
+        const double *c = corr + r * n;
+        double new_applied[6];
+        for (long i = 0; i < n; i++) new_applied[i] = applied[i];
+        edit_t edits[8];
+        int ne_ = 0;
+        for (long i = 0; i < n; i++) {
+            if (i == d || !hole[i]) continue;
+            double ci = c[i];
+            Py_ssize_t j = at[i];
+            if (j >= 0) {
+                char num[400];
+                Py_ssize_t len = ne[j] - ns[j];
+                if (len >= (Py_ssize_t)sizeof num) { too_long = 1; break; }
+                memcpy(num, region + ns[j], (size_t)len);
+                num[len] = 0;
+                double val = strtod(num, NULL);
+                int dec = 0;
+                const char *dot = strchr(num, '.');
+                if (dot)
+                    for (const char *q = dot + 1; *q; q++) dec += *q >= '0' && *q <= '9';
+                if (dec < res) dec = (int)res;
+                double nv = round_dec(val + (ci - drift[i]) / s, dec);
+                if (fabs(nv - val) < 0.5 * pow(10.0, (double)-dec)) {
+                    nv = val;
+                } else {
+                    edit_t *e = &edits[ne_++];
+                    e->p = ns[j];
+                    e->q = ne[j];
+                    e->len = fmt_number(e->text, sizeof e->text, nv, dec, num, len);
+                    if (e->len < 0) { too_long = 1; break; }
+                }
+                new_applied[i] = (nv - val) * s + drift[i];
+            } else {
+                if (ci == applied[i]) continue;
+                double val = (pos[r * n + i] - offset[i]) / s;
+                double actual = val + (applied[i] - drift[i]) / s;
+                double nv = round_dec(val + (ci - drift[i]) / s, (int)res);
+                if (fabs(nv - actual) < half) continue;
+                edit_t *e = &edits[ne_++];
+                e->p = e->q = anchor;
+                int head = (int)strlen(sep);
+                memcpy(e->text, sep, (size_t)head);
+                e->text[head++] = (char)(low ? letters[i] | 0x20 : letters[i]);
+                int len = fmt_number(e->text + head, (int)sizeof e->text - head, nv, (int)res,
+                                     NULL, 0);
+                if (len < 0) { too_long = 1; break; }
+                e->len = head + len;
+                inserted++;
+                new_applied[i] = (nv - val) * s + drift[i];
+            }
+        }
+        if (too_long) break;
+        double cd = c[d];
+        double want[2] = {r_word + (cd - drift[d]) / s, z_word + (cd - drift[d]) / s};
+        double nominal[2] = {r_word, z_word};
+        double *delta[2] = {&r_delta, &z_delta};
+        char letter[2] = {'R', (char)letters[d]};
+        for (int t = 0; t < 2; t++) {
+            double nv = round_dec(want[t], (int)res);
+            double current = nominal[t] + *delta[t];
+            if (fabs(want[t] - current) < half || fabs(nv - current) < half) {
+                nv = current;
+            } else {
+                edit_t *e = &edits[ne_++];
+                e->p = e->q = anchor;
+                int head = (int)strlen(sep);
+                memcpy(e->text, sep, (size_t)head);
+                e->text[head++] = (char)(low ? letter[t] | 0x20 : letter[t]);
+                int len = fmt_number(e->text + head, (int)sizeof e->text - head, nv, (int)res,
+                                     NULL, 0);
+                if (len < 0) { too_long = 1; break; }
+                e->len = head + len;
+                inserted++;
+            }
+            *delta[t] = nv - nominal[t];
+        }
+        if (too_long) break;
+        double r_applied = r_delta * s + drift[d];
+        if (retract_to_r) {
+            new_applied[d] = r_applied;
+        } else {
+            double a = initial + il_applied, b = r_level + r_applied;
+            double top = b > a ? b : a;
+            double nom = r_level > initial ? r_level : initial;
+            new_applied[d] = top - nom;
+        }
+        for (long i = 0; i < n; i++) applied[i] = new_applied[i];
+        if (!ne_) continue;
+        changed++;
+        /* the replacements in text order (all end by the anchor), then the inserts in the
+         * order they were made, all at the anchor */
+        int order[8], no = 0;
+        for (int a = 0; a < ne_; a++)
+            if (edits[a].p != edits[a].q) {
+                int b = no++;
+                while (b > 0 && edits[order[b - 1]].p > edits[a].p) {
+                    order[b] = order[b - 1];
+                    b--;
+                }
+                order[b] = a;
+            }
+        for (int a = 0; a < ne_; a++)
+            if (edits[a].p == edits[a].q) order[no++] = a;
+        for (int a = 0; a < no; a++) {
+            const edit_t *e = &edits[order[a]];
+            if (out_put(&out, region + copied, e->p - copied) < 0 ||
+                out_put(&out, e->text, e->len) < 0) {
+                PyErr_NoMemory();
+                goto done;
+            }
+            copied = e->q;
+        }
+    }
+    if (too_long) {
+        PyErr_SetString(PyExc_ValueError, "holes: a number too long for the compiled path");
+        goto done;
+    }
+    PyObject *text;
+    if (changed) {
+        Py_ssize_t total = starts[k];
+        if (out_put(&out, region + copied, total - copied) < 0) {
+            PyErr_NoMemory();
+            goto done;
+        }
+        text = PyBytes_FromStringAndSize(out.data, out.len);
+        if (!text) goto done;
+    } else {
+        text = Py_None;
+        Py_INCREF(text);
+    }
+    result = Py_BuildValue("Nlldd", text, changed, inserted, r_delta, z_delta);
+done:
+    free(out.data);
+    for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);
+    return result;
+}
+
 static PyMethodDef splice_methods[] = {
     {"parse_numbers", parse_numbers, METH_VARARGS,
      "parse_numbers(region, out) -> count (-1 not plain numbers, -2 beyond the exact path, "
@@ -475,6 +767,9 @@ static PyMethodDef splice_methods[] = {
      "splice(region, p, q, units, res, flags, letters) -> bytes (GIL released)."},
     {"records", records, METH_VARARGS,
      "records(nums, lines, frags, tails, tail_id, first, head) -> bytes: JSON point records."},
+    {"holes", holes, METH_VARARGS,
+     "holes(region, starts, ns, ne, lp, row, col, lower, corr, pos, hole, letters, drift, "
+     "offset, applied, params) -> (bytes | None, changed, inserted, r_delta, z_delta)."},
     {"scan", scan, METH_VARARGS,
      "scan(raw, cls, pair, order, codes, starts, simple, tok_pos, tok_code) -> tokens (GIL "
      "released)."},

@@ -116,6 +116,8 @@ _OWORD_KIND_RE = re.compile(
     r"[ \t]*/?[ \t]*(?:[Nn][ \t]*\d+(?:\.\d*)?[ \t]*)?[Oo][ \t]*(?:<[^>]*>|\d+|\[[^\]]*\])"
     r"[ \t]*([A-Za-z]*)", re.A
 )
+#: the drill axis of a canned cycle in each plane (G17 Z, G18 Y, G19 X)
+_DRILL_AXIS = {170: "Z", 180: "Y", 190: "X"}
 _AXIS_LETTER_RE = re.compile(r"[XYZABCUVWxyzabcuvw]")
 
 
@@ -217,13 +219,14 @@ class Interpreter:
                 self._in_region(content, ln)
                 idx += 1
                 continue
-            if is_simple[idx] and self.motion in (0, 10) and self.opt.max_segment is None:
+            straight = self.motion in (0, 10) and self.opt.max_segment is None
+            if is_simple[idx] and (straight or self._holes_ready()):
                 end = int(breaks[np.searchsorted(breaks, idx)])
                 at = bisect_left(extra, idx)
                 if at < len(extra):
                     end = min(end, extra[at])
                 if end - idx >= MIN_RUN:
-                    got = self._run_lines(idx, end)
+                    got = self._run_lines(idx, end) if straight else self._hole_lines(idx, end)
                     if got is True:
                         idx = end
                         continue
@@ -324,6 +327,65 @@ class Interpreter:
         self.pos = pos[-1].tolist()
         self.motion = int(motion[-1])
         self.feed = float(feed[-1])
+        self.seen_code = True
+        return True
+
+    def _holes_ready(self) -> bool:
+        """Whether simple lines now are canned-cycle holes that `_hole_lines` can read at once:
+        a G90 cycle already under way (its initial level, R and bottom set by an earlier block
+        of the same cycle code) with a feed, in a cycle the line path does not refuse."""
+        mo = self.motion
+        return (
+            mo in CYCLE_G and mo != 870 and not (mo == 840 and self.plane != 170)
+            and not self.incremental and self.cycle_il is not None
+            and self.cycle_motion == mo and self.cycle_r is not None
+            and self.cycle_z is not None and self.feed_mode != FEED_INVERSE_TIME
+            and self.feed != 0.0 and _DRILL_AXIS[self.plane] in self.index
+        )  # fmt: skip
+
+    def _hole_lines(self, i0: int, i1: int) -> bool | list[int]:
+        """Simple lines i0..i1 (0-based, end excluded) in a canned cycle (`_holes_ready`), one
+        hole each, read at once: the same points, blocks' data and state as `_cycle` line by
+        line, in one block. True when done, or the lines that must go line by line (a G or F
+        word, a word of the drill axis or of a rotary axis: the line path handles or reports
+        them; the lines before them can still be a run)."""
+        assert self.motion is not None and self.scan is not None
+        parsed = parse_run(self.scan, i0, i1, self.axes, self.motion, self.feed)
+        if isinstance(parsed, np.ndarray):
+            return [int(j) for j in parsed]
+        words, motion, _feed, has_feed = parsed
+        d = self.index[_DRILL_AXIS[self.plane]]
+        bad = has_feed | (motion != self.motion) | words.present[:, d]
+        bad |= words.present[:, np.array(self.rotary, dtype=bool)].any(axis=1)
+        assert self.cycle_r is not None and self.cycle_z is not None
+        assert self.cycle_il is not None
+        s = self.scale
+        initial = self.cycle_il
+        r_level = self.cycle_r * s + self.offset[d]
+        bottom = self.cycle_z * s + self.offset[d]
+        if bottom > r_level + 1e-12:
+            return [i0]  # the line path raises
+        if bad.any():
+            return [i0 + int(np.argmax(bad))]
+        retract = r_level if self.retract_to_r else max(initial, r_level)
+        scale = np.array([1.0 if r else s for r in self.rotary])
+        pos = run_positions(words, np.array(self.pos), scale, np.array(self.offset), False)
+        pos[:, d] = bottom
+        self._flush()
+        k = i1 - i0
+        first = self.chunk_rows
+        self.chunks_pos.append(pos)
+        self.chunks_line.append(np.arange(i0 + 1, i1 + 1, dtype=np.int64))
+        self.chunks_kind.append(np.full(k, KIND_HOLE, dtype=np.int8))
+        self.chunks_fm.append(np.full(k, self.feed_mode, dtype=np.int8))
+        self.chunk_rows += k
+        info = CycleInfo(d, self.cycle_r, self.cycle_z, self.retract_to_r, 1, False, initial,
+                         r_level)
+        self._add_motion(Block(i0, first, k, EVENT_MOTION, False, s, False, self.offset_t,
+                               cycle=info, feed=self.feed, run=words))
+        last = pos[-1].tolist()
+        last[d] = retract
+        self.pos = last
         self.seen_code = True
         return True
 

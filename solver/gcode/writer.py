@@ -43,7 +43,8 @@ from solver.gcode.numbers import (
     round_to,
 )
 from solver.gcode.program import ArcDeviation, ProgramData, WriteResult
-from solver.gcode.runs import write_run
+from solver.gcode.runs import _axis_words, write_run
+from solver.gcode.scan import AXIS_ORDER, C_AXIS, _text
 from solver.gcode.tokens import WORD_RE, Word, tokenize_line
 
 ROTARY = frozenset("ABC")
@@ -51,6 +52,9 @@ ARC_WORDS = frozenset("IJKR")
 #: one-hole G90 cycle lines that are simple (solver.gcode.scan) go through `_cycle_simple`
 #: (the arithmetic of `_cycle_text` without tokenizing or edit objects); tests turn it off
 FAST_CYCLES = True
+#: runs of them (`Interpreter._hole_lines`) go through the compiled `_text.holes` where it is
+#: built (`_hole_run_compiled`), else `_cycle_simple` line by line; tests compare the two
+COMPILED_HOLES = True
 
 
 class _LineEdit:
@@ -156,11 +160,11 @@ class Writer:
             rows = c[b.first:b.first + b.count]
             if b.cycle is None and self._unchanged(b, rows):
                 continue  # nothing to change: the line is copied byte for byte
-            if b.run is not None:
+            if b.cycle is not None:
+                self._cycle(b, rows)
+            elif b.run is not None:
                 if not write_run(self, b, rows):
                     self._run_by_lines(b, rows)
-            elif b.cycle is not None:
-                self._cycle(b, rows)
             elif b.replace:
                 self._replace(b, rows)
             else:
@@ -425,10 +429,17 @@ class Writer:
         assert cy is not None
         line = b.index + 1
         rot = [i for i in range(self.n) if self.rotary[i]]
-        if any(abs(float(c[i]) - self.applied[i]) >= 0.5e-4 for c in rows for i in rot):
-            raise UnsupportedGcodeError(
-                "a canned cycle cannot take a rotary-axis correction (rotary words are not "
-                "allowed in canned cycles)", line=line)
+        if rot:
+            moved = np.abs(rows[:, rot] - np.asarray(self.applied)[rot]) >= 0.5e-4
+            if moved.any():
+                # a run of hole lines names the first hole that would need it
+                at = int(np.argmax(moved.any(axis=1))) if b.run is not None else 0
+                raise UnsupportedGcodeError(
+                    "a canned cycle cannot take a rotary-axis correction (rotary words are not "
+                    "allowed in canned cycles)", line=line + at)
+        if b.run is not None:
+            self._hole_run(b, rows)
+            return
         if b.count > 1 and self._repeats_differ(b, rows):
             self._cycle_unrolled(b, rows)
             return
@@ -443,6 +454,72 @@ class Writer:
             return
         text, words = self._tokens(b)
         self._commit(b, self._cycle_text(b, rows[0], text, words))
+
+    def _hole_run(self, b: Block, rows: np.ndarray) -> None:
+        """A run of simple G90 hole lines (one block, `Interpreter._hole_lines`): each line
+        as `_cycle_simple` writes a one-hole line, in order (the sticky R and bottom words and
+        `applied` carry from hole to hole)."""
+        if FAST_CYCLES and COMPILED_HOLES and self._hole_run_compiled(b, rows):
+            return
+        contents = self.d.contents
+        for r in range(b.count):
+            one = Block(b.index + r, b.first + r, 1, b.event, False, b.scale, False, b.offset,
+                        cycle=b.cycle, feed=b.feed)
+            text = contents[b.index + r]
+            if FAST_CYCLES:
+                new = self._cycle_simple(one, rows[r].tolist(), text)
+                if new != text:
+                    self.result.changed_lines += 1
+                    self.new_lines[b.index + r] = new
+            else:
+                _, words = self._tokens(one)
+                self._commit(one, self._cycle_text(one, rows[r], text, words))
+
+    def _hole_run_compiled(self, b: Block, rows: np.ndarray) -> bool:
+        """`_hole_run` in one call of the compiled `_text.holes` (the same arithmetic, in the
+        same order); False where it cannot (no extension, no scan, a number too long for it):
+        the caller loops then."""
+        scan = self.d.scan
+        cy = b.cycle
+        info = b.run
+        if _text is None or scan is None or cy is None or info is None:
+            return False
+        i0, k, n = b.index, b.count, self.n
+        col_of = np.full(16, -1, dtype=np.int64)
+        for c, letter in enumerate(self.d.axes):
+            col_of[C_AXIS + AXIS_ORDER.index(letter)] = c
+        wd = _axis_words(scan, info.t0, info.t1, 0, col_of)
+        a = int(scan.starts[i0])
+        starts = np.ascontiguousarray(scan.starts[i0:i0 + k + 1], dtype=np.int64) - a
+        s = b.scale
+        res = DECIMALS_INCH if s != 1.0 else DECIMALS_MM
+        applied = np.array(self.applied, dtype=np.float64)
+        hole = np.array([not r for r in self.rotary], dtype=np.uint8)
+        letters = np.frombuffer("".join(self.d.axes).encode("ascii"), dtype=np.uint8)
+        params = (n, cy.drill, res, s, cy.r_word, cy.z_word, int(cy.retract_to_r), cy.initial,
+                  cy.r_level, self.il_applied, self.r_delta, self.z_delta)
+        try:
+            text, changed, inserted, r_delta, z_delta = _text.holes(
+                memoryview(scan.raw)[a:int(scan.starts[i0 + k])], starts,
+                np.ascontiguousarray(wd.ns - a, dtype=np.int64),
+                np.ascontiguousarray(wd.ne - a, dtype=np.int64),
+                np.ascontiguousarray(wd.lp - a, dtype=np.int64),
+                np.ascontiguousarray(wd.row, dtype=np.int64),
+                np.ascontiguousarray(wd.col, dtype=np.int64),
+                wd.lower.astype(np.uint8), np.ascontiguousarray(rows, dtype=np.float64),
+                np.ascontiguousarray(self.d.positions[b.first:b.first + k], dtype=np.float64),
+                hole, letters, np.array(self.drift, dtype=np.float64),
+                np.array(b.offset, dtype=np.float64), applied, params,
+            )  # fmt: skip
+        except ValueError:
+            return False  # a number too long for the compiled path (nothing was changed)
+        if text is not None:
+            self.regions.append((i0, i0 + k, text.decode("ascii")))
+        self.result.changed_lines += changed
+        self.result.inserted_words += inserted
+        self.applied = applied.tolist()
+        self.r_delta, self.z_delta = r_delta, z_delta
+        return True
 
     def _cycle_simple(self, b: Block, c: list[float], text: str) -> str:
         """`_cycle_text` of a G90 one-hole cycle line that is simple (N, axis and F words
