@@ -52,7 +52,7 @@ import scipy.sparse as sp
 from scipy.optimize import linprog
 
 from solver.errors import OptionsError, SolverError
-from solver.lp import substitution
+from solver.lp import active_set, substitution
 
 try:
     # The HiGHS bindings scipy's linprog itself calls (scipy >= 1.15). Calling them directly
@@ -85,7 +85,8 @@ PRESOLVE_MIN = 200
 # substituted out before Clarabel (`substitution`); a face pass's ~100 are not worth it (its
 # captured stages: 14.7 ms per stage substituted, 14.2-16.9 ms whole).
 SUBSTITUTE_MIN = 1000
-# Least-squares stages of this many variables or more are first solved without their bounds
+# Least-squares stages of this many variables or more are first solved by the active-set
+# method of `active_set` (rules as differences: a long cycle's), else without their bounds
 # (`_without_loose_bounds`); the bench's windows (up to ~2,200 variables) are not.
 LOOSE_BOUNDS_MIN = 20_000
 TOL = 1e-10
@@ -213,7 +214,9 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
                 y = solve_stage(sub.stage, backend)
                 return None if y is None else _clip(sub.expand(y), stage)
         if stage.K * stage.n >= LOOSE_BOUNDS_MIN:
-            y = _without_loose_bounds(stage)
+            y = active_set.solve_lsq(stage)
+            if y is None:
+                y = _without_loose_bounds(stage)
             if y is not None:
                 return _clip(y, stage)
     return _solve_general(stage, backend)
