@@ -759,6 +759,80 @@ done:
     return result;
 }
 
+
+/* axis_words(buf, tok_pos, tok_code, t0, t1, r0, col_of, c_lf, c_axis, lp, ns, ne, row, col,
+ *            lower) -> (words, lines)
+ * The axis words of the scan's tokens t0..t1 (runs._axis_words, whose numpy code is the tests'
+ * reference): for each token of class >= c_axis, its letter offset lp, its number's start ns
+ * (after blanks) and end ne (before the blanks and CR ahead of the next token), its row
+ * (r0 + line feeds before it) and column col_of[class]; lower[line] = 1 where a letter of that
+ * line (any class but c_lf) is lower case. tok_pos int32 or int64; the outputs int64 (lower
+ * uint8), of at least t1 - t0 entries each. Returns the number of words and of lines. */
+static PyObject *axis_words(PyObject *self, PyObject *args)
+{
+    PyObject *o[12];
+    Py_buffer v[12];
+    Py_ssize_t t0, t1, r0;
+    long c_lf, c_axis;
+    int got = 0;
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "OOOnnnOllOOOOOO", &o[0], &o[1], &o[2], &t0, &t1, &r0, &o[3],
+                          &c_lf, &c_axis, &o[4], &o[5], &o[6], &o[7], &o[8], &o[9]))
+        return NULL;
+    for (; got < 10; got++) {
+        int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (got >= 4 ? PyBUF_WRITABLE : 0);
+        if (PyObject_GetBuffer(o[got], &v[got], flags) < 0) goto done;
+    }
+    const uint8_t *buf = (const uint8_t *)v[0].buf;
+    Py_ssize_t nbuf = v[0].len;
+    Py_ssize_t ipos = v[1].itemsize, ntok = v[1].len / (ipos ? ipos : 1);
+    const uint8_t *code = (const uint8_t *)v[2].buf;
+    const int64_t *col_of = (const int64_t *)v[3].buf;
+    int64_t *lp = (int64_t *)v[4].buf, *ns = (int64_t *)v[5].buf, *ne = (int64_t *)v[6].buf;
+    int64_t *row = (int64_t *)v[7].buf, *col = (int64_t *)v[8].buf;
+    uint8_t *lower = (uint8_t *)v[9].buf;
+    Py_ssize_t span = t1 - t0;
+    if ((ipos != 4 && ipos != 8) || v[2].itemsize != 1 || v[3].len != 16 * 8 || t0 < 0 ||
+        t1 < t0 || t1 >= ntok || v[2].len != ntok || v[4].len < span * 8 || v[5].len < span * 8 ||
+        v[6].len < span * 8 || v[7].len < span * 8 || v[8].len < span * 8 || v[9].len < span) {
+        PyErr_SetString(PyExc_ValueError, "axis_words: inconsistent arrays");
+        goto done;
+    }
+#define POS(k) (ipos == 4 ? (Py_ssize_t)((const int32_t *)v[1].buf)[k] \
+                          : (Py_ssize_t)((const int64_t *)v[1].buf)[k])
+    Py_ssize_t words = 0, line = 0, lines = 0;
+    memset(lower, 0, (size_t)span);
+    for (Py_ssize_t t = t0; t < t1; t++) {
+        uint8_t c = code[t];
+        if (c == c_lf) {
+            line++;
+            continue;
+        }
+        Py_ssize_t at = POS(t);
+        if (at < 0 || at >= nbuf) {
+            PyErr_SetString(PyExc_ValueError, "axis_words: a token outside the text");
+            goto done;
+        }
+        if (buf[at] >= 'a') lower[line] = 1;
+        if (line + 1 > lines) lines = line + 1; /* a letter after the last line feed */
+        if (c < c_axis) continue;
+        Py_ssize_t s = at + 1, e = POS(t + 1);
+        while (s < nbuf && (buf[s] == ' ' || buf[s] == '\t')) s++;
+        while (e > 0 && (buf[e - 1] == ' ' || buf[e - 1] == '\t' || buf[e - 1] == '\r')) e--;
+        lp[words] = at;
+        ns[words] = s;
+        ne[words] = e;
+        row[words] = r0 + line;
+        col[words] = col_of[c & 15];
+        words++;
+    }
+#undef POS
+    result = Py_BuildValue("nn", words, line > lines ? line : lines);
+done:
+    for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);
+    return result;
+}
+
 static PyMethodDef splice_methods[] = {
     {"parse_numbers", parse_numbers, METH_VARARGS,
      "parse_numbers(region, out) -> count (-1 not plain numbers, -2 beyond the exact path, "
@@ -767,6 +841,9 @@ static PyMethodDef splice_methods[] = {
      "splice(region, p, q, units, res, flags, letters) -> bytes (GIL released)."},
     {"records", records, METH_VARARGS,
      "records(nums, lines, frags, tails, tail_id, first, head) -> bytes: JSON point records."},
+    {"axis_words", axis_words, METH_VARARGS,
+     "axis_words(buf, tok_pos, tok_code, t0, t1, r0, col_of, c_lf, c_axis, lp, ns, ne, row, "
+     "col, lower) -> (words, lines)."},
     {"holes", holes, METH_VARARGS,
      "holes(region, starts, ns, ne, lp, row, col, lower, corr, pos, hole, letters, drift, "
      "offset, applied, params) -> (bytes | None, changed, inserted, r_delta, z_delta)."},

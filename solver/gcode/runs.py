@@ -27,6 +27,8 @@ if TYPE_CHECKING:
     from solver.gcode.writer import Writer
 
 MIN_RUN = 16  #: shorter runs go line by line (the numpy set-up would cost more)
+#: `_axis_words` in C where `_text` is built (tests compare it with the numpy code)
+COMPILED_WORDS = True
 MAX_ABS_VALUE = 1e9  #: a run with a larger word value goes line by line
 _CHUNK_LINES = 8192  #: lines per numpy pass of the writer (cache-sized arrays)
 _MAX_UNITS = 10**15  #: corrected numbers of more resolution units go line by line
@@ -177,7 +179,22 @@ class _Words:
 
 
 def _axis_words(scan: TextScan, t0: int, t1: int, r0: int, col_of: np.ndarray) -> _Words:
-    """Axis words of the tokens t0..t1 of the scan, which start row `r0` of a run."""
+    """Axis words of the tokens t0..t1 of the scan, which start row `r0` of a run (compiled
+    where `_text` is built: the same arrays as `_axis_words_numpy`, in one pass)."""
+    if _text is None or not COMPILED_WORDS:
+        return _axis_words_numpy(scan, t0, t1, r0, col_of)
+    span = t1 - t0
+    out = np.empty((5, span), dtype=np.int64)
+    lower = np.empty(span, dtype=np.uint8)
+    words, lines = _text.axis_words(scan.buf, scan.tok_pos, scan.tok_code, t0, t1, r0,
+                                    np.ascontiguousarray(col_of, dtype=np.int64), C_LF, C_AXIS,
+                                    out[0], out[1], out[2], out[3], out[4], lower)  # fmt: skip
+    return _Words(out[0, :words], out[1, :words], out[2, :words], out[3, :words],
+                  out[4, :words], lower[:lines].astype(bool))
+
+
+def _axis_words_numpy(scan: TextScan, t0: int, t1: int, r0: int, col_of: np.ndarray) -> _Words:
+    """`_axis_words` in numpy (the reference of the compiled one)."""
     codes = scan.tok_code[t0:t1]
     is_lf = codes == C_LF
     row = np.cumsum(is_lf) - is_lf + r0

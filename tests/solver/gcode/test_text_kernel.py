@@ -133,3 +133,47 @@ def test_parse_numbers_refuses_what_is_not_a_plain_number() -> None:
     assert out[0] == float("900719925474098.9")
     with pytest.raises(TypeError):
         _splice.parse_numbers(b"X1", np.empty(2, dtype=np.float32))
+
+
+def _simple_line(rng: np.random.Generator) -> str:
+    words = []
+    if rng.random() < 0.2:
+        words.append(str(rng.choice(["N10", "n7", "N 12"])))
+    if rng.random() < 0.3:
+        words.append(str(rng.choice(["G1", "g0", "G01"])))
+    for a in rng.permutation(list("XYZBC"))[: int(rng.integers(1, 6))]:
+        a = a.lower() if rng.random() < 0.1 else a
+        gap = str(rng.choice(["", "", " ", "\t"]))
+        words.append(f"{a}{gap}{rng.uniform(-500, 500):.{int(rng.integers(0, 7))}f}")
+    if rng.random() < 0.2:
+        words.append(str(rng.choice(["F800", "f1.5"])))
+    sep = str(rng.choice([" ", "", "  ", "\t"]))
+    tail = str(rng.choice(["", "", " ", "\t ", "\r"]))
+    return str(rng.choice(["", "", " "])) + sep.join(words) + tail
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**31), st.integers(1, 40))
+def test_compiled_axis_words_match_numpy(seed: int, lines: int) -> None:
+    """`_text.axis_words` gives `runs._axis_words_numpy`'s arrays on the tokens of any range
+    of whole lines (blanks around numbers, CR, lower-case letters, N / G / F words)."""
+    from solver.gcode.scan import AXIS_ORDER, C_AXIS, TextScan
+
+    rng = np.random.default_rng(seed)
+    text = "\n".join(_simple_line(rng) for _ in range(lines))
+    if rng.random() < 0.5:
+        text += "\n"
+    axes = ("X", "Y", "Z", "B", "C")
+    scan = TextScan(text, axes)
+    col_of = np.full(16, -1, dtype=np.int64)
+    for c, letter in enumerate(axes):
+        col_of[C_AXIS + AXIS_ORDER.index(letter)] = c
+    i0 = int(rng.integers(0, lines))
+    i1 = int(rng.integers(i0 + 1, lines + 1))
+    t0, t1 = (int(t) for t in scan.token_index([int(scan.starts[i0]), int(scan.starts[i1])]))
+    r0 = int(rng.integers(0, 5))
+    got = runs._axis_words(scan, t0, t1, r0, col_of)
+    want = runs._axis_words_numpy(scan, t0, t1, r0, col_of)
+    for name in ("lp", "ns", "ne", "row", "col", "lower"):
+        assert np.array_equal(getattr(got, name), getattr(want, name)), name
+    assert len(want.lp) > 0
