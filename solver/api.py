@@ -6,6 +6,7 @@ Units at this boundary are those of G-code: axis values in mm and degrees; twist
 from __future__ import annotations
 
 import json
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -18,8 +19,8 @@ from solver.calibration import CalibrationLimits
 from solver.commanded import known_positions
 from solver.compensation import CAUSE_NAMES, Outcome, compensate_points, make_settings
 from solver.errors import OptionsError
-from solver.gcode import KIND_HOLE, ReadOptions, make_provenance, read_program
-from solver.gcode.program import ARC_MODES
+from solver.gcode import KIND_HOLE, Program, ReadOptions, make_provenance, read_program
+from solver.gcode.program import ARC_MODES, WriteResult
 from solver.kinematics import Kinematics
 from solver.lp import remote
 from solver.lp.problem import IDLE_POLICIES
@@ -314,13 +315,23 @@ def compensate_program(
     prog.release_scan()  # made again for writing: not held while the points are compensated
     release_free_memory(len(prog.line))  # the parser's temporaries
     step = None if progress is None else (lambda f: progress(0.1 + 0.7 * f))
+    provenance = (
+        make_provenance(__version__, machine.name, machine.calibration.digest(), strategy)
+        if options.provenance
+        else None
+    )
+    writer = _BackgroundWrite(prog, provenance)
     if strategy == "optimized":
         # one solve: the cycle condition enters the LP as hold rules
         holds, zero, free = _cycle_holds(machine, prog.kind, prog.drill_axes())
-        outcome = compensate_points(
-            machine, prog.positions, processes, index, strategy, settings, known, step, zero,
-            holds, free,
-        )  # fmt: skip
+        try:
+            outcome = compensate_points(
+                machine, prog.positions, processes, index, strategy, settings, known, step,
+                zero, holds, free, on_correction=writer.start,
+            )  # fmt: skip
+        except BaseException:
+            writer.wait()  # not left running; the compensation's error is the one raised
+            raise
     else:
         outcome = compensate_points(
             machine, prog.positions, processes, index, strategy, settings, known, step
@@ -330,27 +341,68 @@ def compensate_program(
             outcome = compensate_points(
                 machine, prog.positions, processes, index, strategy, settings, known, step, fixed
             )
-    if progress:
-        progress(0.8)
-    provenance = (
-        make_provenance(__version__, machine.name, machine.calibration.digest(), strategy)
-        if options.provenance
-        else None
-    )
-    written = prog.write(outcome.correction, provenance)
     points: PointTable | list[PointResult] = []
-    if options.include_points:
-        points = point_results(outcome, machine, prog.line, [p.name for p in processes], index)
+    try:
+        if progress:
+            progress(0.8)
+        if options.include_points:
+            points = point_results(outcome, machine, prog.line, [p.name for p in processes],
+                                   index)  # fmt: skip
+        summary = _summary(outcome, machine, options.backend)
+    except BaseException:
+        writer.wait()
+        raise
+    # the optimized strategy's write started with the final corrections, beside the outcome,
+    # the records and the summary (numpy and compiled code, much of it without the GIL)
+    written = writer.result()
+    if written is None:
+        written = prog.write(outcome.correction, provenance)
     if progress:
         progress(1.0)
     return ProgramCompensation(
         program=written.text,
-        summary=_summary(outcome, machine, options.backend),
+        summary=summary,
         points=points,
         inserted_words=written.inserted_words,
         passthrough=[{"line": p.line, "reason": p.reason} for p in prog.passthrough],
         outcome=outcome,
     )
+
+
+class _BackgroundWrite:
+    """`Program.write` on a thread of its own, started with the final corrections
+    (`compensate_points(on_correction=...)`); `result()` waits for it and raises what it
+    raised, or returns None when it was never started."""
+
+    def __init__(self, prog: Program, provenance: str | None) -> None:
+        self._prog = prog
+        self._provenance = provenance
+        self._thread: threading.Thread | None = None
+        self._written: WriteResult | None = None
+        self._error: BaseException | None = None
+
+    def start(self, correction: Array) -> None:
+        def run() -> None:
+            try:
+                self._written = self._prog.write(correction, self._provenance)
+            except BaseException as e:  # handed to the caller by result()
+                self._error = e
+
+        self._thread = threading.Thread(target=run, name="vecomp-write", daemon=True)
+        self._thread.start()
+
+    def wait(self) -> None:
+        """Wait for a started write, whatever it gives (the caller raises its own error)."""
+        if self._thread is not None:
+            self._thread.join()
+
+    def result(self) -> WriteResult | None:
+        if self._thread is None:
+            return None
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._written
 
 
 def _positions(machine: Machine, positions: Any) -> Array:

@@ -279,6 +279,7 @@ def compensate_points(
     fixed: Array | None = None,
     hold_steps: Array | None = None,
     free_steps: Array | None = None,
+    on_correction: Callable[[Array], None] | None = None,
 ) -> Outcome:
     """Compensate N points: commands (N, n) mm / deg; point k uses processes[index[k]].
 
@@ -291,6 +292,9 @@ def compensate_points(
     `free_steps` (N-1, n) bool: optimized only, steps without a direction rule whatever the idle
     policy (a canned cycle's drill axis between two holes: it retracts and plunges in between).
     `progress(fraction)` is called after each step (a service uses it to stop at a deadline).
+    `on_correction(correction)` is called with the final corrections (N, n) mm / deg (the
+    outcome's, not to be changed) as soon as they are known, before the outcome's other
+    fields are computed (the API writes the program meanwhile).
     """
     if strategy not in ("optimized", "regular"):
         raise OptionsError(f"strategy must be 'optimized' or 'regular', got {strategy!r}")
@@ -423,12 +427,20 @@ def compensate_points(
             # previous step settled keep their correction, except in the general solver's
             # windows that hold an unsettled point (solved again whole, as before).
             keep = None
+            clipped = None
             if iterations > 1:
                 kept_rows = _kept(done, general)
+                # rows whose correction the clip below changes: their residual is not the one
+                # computed for the correction kept
+                clipped = np.any((delta < lower) | (delta > upper), axis=1)
                 # in delta's buffer: the step's old correction is not needed again (memory)
                 keep = np.clip(delta, lower, upper, out=delta)
                 keep[~kept_rows] = np.nan
-            del residual, residual_f  # recomputed after the step (memory: not while it solves)
+            else:
+                # recomputed after the step (memory: not held while the first step solves, the
+                # program's peak; the later steps keep them and recompute only the points that
+                # move)
+                del residual, residual_f
             # compensability: a direction that needs over ratio_threshold times its (scaled)
             # size in weighted correction is flagged singular and left, never forced
             release_free_memory(n_pts)  # the step before's temporaries, ahead of the solve
@@ -441,6 +453,8 @@ def compensate_points(
             if keep is not None:
                 # a kept point the repair left alone keeps its status and flags
                 same = np.all(np.isfinite(keep), axis=1) & np.all(new_delta == keep, axis=1)
+                assert clipped is not None
+                moved = np.flatnonzero(~same | clipped)  # their residual is computed again
                 sol.status[same] = status[same]
                 sol.reversal_held[same] = reversal_held[same]
                 sol.general[same] = general[same]
@@ -465,7 +479,15 @@ def compensate_points(
         delta = new_delta
         if progress:
             progress(iterations / (iterations + 1))
-        residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
+        if strategy == "optimized" and iterations > 1:
+            # the points that kept their correction keep their residual (a twist is per point)
+            q_moved = q0[moved]
+            residual[moved], _ = _chunked_twist(
+                k, q_moved, q_moved + delta[moved] + (imposed[moved] if len(imposed) > 1
+                                                      else imposed))  # fmt: skip
+            del q_moved
+        else:
+            residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
         residual_f = R.apply(residual)
         cancelled = _cancelled(residual_f, tol, relevant)
         if strategy == "optimized":
@@ -487,6 +509,10 @@ def compensate_points(
             break
 
     del A, A_lp, factor, b, problem  # the steps' arrays: not held for the outcome
+    delta = delta + imposed
+    correction = k.to_commands(delta)
+    if on_correction is not None:
+        on_correction(correction)  # final: a caller may write the program meanwhile
     error, _ = _chunked_twist(k, q0, q0)
     error_f = R.apply(error)
     cancelled = _cancelled(residual_f, tol, relevant)
@@ -495,8 +521,6 @@ def compensate_points(
                                         CAUSE_CONSTRAINED)
     ).astype(np.int8)  # fmt: skip
     cause[unknown] = CAUSE_UNKNOWN
-    delta = delta + imposed
-    correction = k.to_commands(delta)
     ratio_lin, ratio_ang = ratios(
         machine, delta, error_f, relevant, settings.tol_linear, settings.tol_angular
     )

@@ -183,3 +183,45 @@ def test_the_drill_axis_is_free_between_holes(machine: api.Machine, plane: str, 
         return count
 
     np.testing.assert_array_equal(reversals(after.points), reversals(before.points))
+
+
+def test_the_program_written_beside_the_outcome_is_the_one_its_corrections_give(
+    machine: api.Machine,
+) -> None:
+    """The optimized strategy writes the program on a thread while the outcome, records and
+    summary are computed: the text is what writing the outcome's corrections gives."""
+    from bench.generate import program_text
+    from solver.gcode import make_provenance, read_program
+
+    text = program_text(3000)
+    res = api.compensate_program(text, machine, "optimized", ())
+    prog = read_program(text, machine.axis_names)
+    provenance = make_provenance(api.__version__, machine.name, machine.calibration.digest(),
+                                 "optimized")  # fmt: skip
+    direct = prog.write(res.outcome.correction, provenance)
+    assert res.program == direct.text
+    assert res.inserted_words == direct.inserted_words
+    assert len(res.points) == len(res.outcome.correction)
+
+
+@pytest.mark.parametrize("fail_in", ["write", "summary"])
+def test_an_error_beside_the_background_write_is_raised(
+    machine: api.Machine, monkeypatch: pytest.MonkeyPatch, fail_in: str
+) -> None:
+    """An error of the write (on its thread) or of the summary (beside it) comes out of
+    compensate_program, the write thread joined either way."""
+    import threading
+
+    from solver.errors import GcodeError
+    from solver.gcode import Program
+
+    def boom(*_args: object, **_kw: object) -> None:
+        raise GcodeError(f"{fail_in} failed", line=3)
+
+    if fail_in == "write":
+        monkeypatch.setattr(Program, "write", boom)
+    else:
+        monkeypatch.setattr(api, "_summary", boom)
+    with pytest.raises(GcodeError, match=f"{fail_in} failed"):
+        api.compensate_program(PROGRAM, machine, "optimized", ())
+    assert not any(t.name == "vecomp-write" for t in threading.enumerate())

@@ -337,3 +337,21 @@ def test_snap_holds_sets_each_held_run_to_its_first_point(
     mine = delta.copy()
     assert _snap_holds(mine, hold, in_place=True) is mine
     assert np.array_equal(mine, want)
+
+
+def test_outcome_residual_is_the_twist_at_the_corrections_written() -> None:
+    """The outcome's residual is the nonlinear model's at the final corrections, at every
+    point: also after the later steps, which compute it again only for the points they move
+    (a mixed program: face passes, five-axis sweeps, canned cycles; two steps)."""
+    import solver.api as api
+    from bench.generate import program_text
+
+    machine = api.load_machine(api.bundled_machines()["demo-wCBXbZYt"])
+    r = api.compensate_program(program_text(12000), machine, "optimized", (),
+                               api.CompensateOptions(include_points=False))  # fmt: skip
+    out = r.outcome
+    assert out.iterations >= 2
+    k = Kinematics(machine)
+    want, _ = k.residual_twist_numpy(k.to_internal(out.commands),
+                                     k.to_internal(out.commands + out.correction))  # fmt: skip
+    np.testing.assert_allclose(out.residual, want, rtol=0, atol=1e-12)
