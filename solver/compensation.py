@@ -427,20 +427,16 @@ def compensate_points(
             # previous step settled keep their correction, except in the general solver's
             # windows that hold an unsettled point (solved again whole, as before).
             keep = None
-            clipped = None
             if iterations > 1:
                 kept_rows = _kept(done, general)
-                # rows whose correction the clip below changes: their residual is not the one
-                # computed for the correction kept
-                clipped = np.any((delta < lower) | (delta > upper), axis=1)
                 # in delta's buffer: the step's old correction is not needed again (memory)
                 keep = np.clip(delta, lower, upper, out=delta)
                 keep[~kept_rows] = np.nan
-            else:
-                # recomputed after the step (memory: not held while the first step solves, the
-                # program's peak; the later steps keep them and recompute only the points that
-                # move)
-                del residual, residual_f
+            # Recomputed after the step (memory: not held while it solves). Keeping them through
+            # the second step, to compute again only the points it moves, saved one twist pass
+            # (~0.15 s at 10^6 points) but raised the peak by 60 MB (the HTTP server's to
+            # 1.52 GB).
+            del residual, residual_f
             # compensability: a direction that needs over ratio_threshold times its (scaled)
             # size in weighted correction is flagged singular and left, never forced
             release_free_memory(n_pts)  # the step before's temporaries, ahead of the solve
@@ -453,8 +449,6 @@ def compensate_points(
             if keep is not None:
                 # a kept point the repair left alone keeps its status and flags
                 same = np.all(np.isfinite(keep), axis=1) & np.all(new_delta == keep, axis=1)
-                assert clipped is not None
-                moved = np.flatnonzero(~same | clipped)  # their residual is computed again
                 sol.status[same] = status[same]
                 sol.reversal_held[same] = reversal_held[same]
                 sol.general[same] = general[same]
@@ -479,15 +473,7 @@ def compensate_points(
         delta = new_delta
         if progress:
             progress(iterations / (iterations + 1))
-        if strategy == "optimized" and iterations > 1:
-            # the points that kept their correction keep their residual (a twist is per point)
-            q_moved = q0[moved]
-            residual[moved], _ = _chunked_twist(
-                k, q_moved, q_moved + delta[moved] + (imposed[moved] if len(imposed) > 1
-                                                      else imposed))  # fmt: skip
-            del q_moved
-        else:
-            residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
+        residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
         residual_f = R.apply(residual)
         cancelled = _cancelled(residual_f, tol, relevant)
         if strategy == "optimized":
