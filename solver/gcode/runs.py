@@ -7,7 +7,10 @@ numpy (forward-filled absolute words or cumulated G91 steps) and, when their num
 the resolution's decimals, written with numpy too: the new numbers are formatted from their
 integer count of resolution units and spliced into the original bytes, which are otherwise
 copied. The result is identical to the line-by-line path (which handles everything else and is
-the fallback whenever a run has anything unusual); tests compare both.
+the fallback whenever a run has anything unusual); tests compare both. Runs of canned-cycle
+hole lines (`X.. Y..` in a G81..G89 cycle under way) are read with the same `parse_run` /
+`run_positions` (`Interpreter._hole_lines`) and written by the compiled `_text.holes`
+(`Writer._hole_run_compiled`), whose axis words `_axis_words` finds.
 """
 
 from __future__ import annotations
