@@ -548,6 +548,21 @@ typedef struct {
     int len;
 } edit_t;
 
+/* An inserted word at `anchor`: the separator, the letter (lower case where the line's
+ * letters are), the number with `res` decimals. -1 when it would not fit. */
+static int insert_word(edit_t *e, Py_ssize_t anchor, const char *sep, uint8_t letter, int low,
+                       double value, int res)
+{
+    e->p = e->q = anchor;
+    int head = (int)strlen(sep);
+    memcpy(e->text, sep, (size_t)head);
+    e->text[head++] = (char)(low ? letter | 0x20 : letter);
+    int len = fmt_number(e->text + head, (int)sizeof e->text - head, value, res, NULL, 0);
+    if (len < 0) return -1;
+    e->len = head + len;
+    return 0;
+}
+
 /* holes(region, starts, ns, ne, lp, row, col, lower, corr, pos, hole, letters, drift, offset,
  *       applied, params) -> (bytes | None, changed_lines, inserted_words, r_delta, z_delta)
  * The lines of a run of simple G90 canned-cycle hole lines written as Writer._cycle_simple
@@ -660,15 +675,10 @@ static PyObject *holes(PyObject *self, PyObject *args)
                 double actual = val + (applied[i] - drift[i]) / s;
                 double nv = round_dec(val + (ci - drift[i]) / s, (int)res);
                 if (fabs(nv - actual) < half) continue;
-                edit_t *e = &edits[ne_++];
-                e->p = e->q = anchor;
-                int head = (int)strlen(sep);
-                memcpy(e->text, sep, (size_t)head);
-                e->text[head++] = (char)(low ? letters[i] | 0x20 : letters[i]);
-                int len = fmt_number(e->text + head, (int)sizeof e->text - head, nv, (int)res,
-                                     NULL, 0);
-                if (len < 0) { too_long = 1; break; }
-                e->len = head + len;
+                if (insert_word(&edits[ne_++], anchor, sep, letters[i], low, nv, (int)res) < 0) {
+                    too_long = 1;
+                    break;
+                }
                 inserted++;
                 new_applied[i] = (nv - val) * s + drift[i];
             }
@@ -685,15 +695,11 @@ static PyObject *holes(PyObject *self, PyObject *args)
             if (fabs(want[t] - current) < half || fabs(nv - current) < half) {
                 nv = current;
             } else {
-                edit_t *e = &edits[ne_++];
-                e->p = e->q = anchor;
-                int head = (int)strlen(sep);
-                memcpy(e->text, sep, (size_t)head);
-                e->text[head++] = (char)(low ? letter[t] | 0x20 : letter[t]);
-                int len = fmt_number(e->text + head, (int)sizeof e->text - head, nv, (int)res,
-                                     NULL, 0);
-                if (len < 0) { too_long = 1; break; }
-                e->len = head + len;
+                if (insert_word(&edits[ne_++], anchor, sep, (uint8_t)letter[t], low, nv,
+                                (int)res) < 0) {
+                    too_long = 1;
+                    break;
+                }
                 inserted++;
             }
             *delta[t] = nv - nominal[t];

@@ -314,14 +314,9 @@ class Interpreter:
             # The positions hold the words' values where they are present (v * 1 + 0): the
             # writer reads them there instead of keeping a second (k, n) copy.
             words.values = None
-        self._flush()
+        first = self._add_rows(i0, i1, pos,
+                               np.where(motion == 0, KIND_RAPID, KIND_FEED).astype(np.int8))
         k = i1 - i0
-        first = self.chunk_rows
-        self.chunks_pos.append(pos)
-        self.chunks_line.append(np.arange(i0 + 1, i1 + 1, dtype=np.int64))
-        self.chunks_kind.append(np.where(motion == 0, KIND_RAPID, KIND_FEED).astype(np.int8))
-        self.chunks_fm.append(np.full(k, self.feed_mode, dtype=np.int8))
-        self.chunk_rows += k
         self._add_motion(Block(i0, first, k, EVENT_MOTION, self.incremental, self.scale, False,
                                  self.offset_t, run=words))
         self.pos = pos[-1].tolist()
@@ -329,6 +324,18 @@ class Interpreter:
         self.feed = float(feed[-1])
         self.seen_code = True
         return True
+
+    def _add_rows(self, i0: int, i1: int, pos: np.ndarray, kinds: np.ndarray) -> int:
+        """Append the points (i1 - i0, n) of lines i0..i1, one per line, as an array chunk;
+        returns the index of the first."""
+        self._flush()
+        first = self.chunk_rows
+        self.chunks_pos.append(pos)
+        self.chunks_line.append(np.arange(i0 + 1, i1 + 1, dtype=np.int64))
+        self.chunks_kind.append(kinds)
+        self.chunks_fm.append(np.full(i1 - i0, self.feed_mode, dtype=np.int8))
+        self.chunk_rows += i1 - i0
+        return first
 
     def _holes_ready(self) -> bool:
         """Whether simple lines now are canned-cycle holes that `_hole_lines` can read at once:
@@ -371,14 +378,8 @@ class Interpreter:
         scale = np.array([1.0 if r else s for r in self.rotary])
         pos = run_positions(words, np.array(self.pos), scale, np.array(self.offset), False)
         pos[:, d] = bottom
-        self._flush()
         k = i1 - i0
-        first = self.chunk_rows
-        self.chunks_pos.append(pos)
-        self.chunks_line.append(np.arange(i0 + 1, i1 + 1, dtype=np.int64))
-        self.chunks_kind.append(np.full(k, KIND_HOLE, dtype=np.int8))
-        self.chunks_fm.append(np.full(k, self.feed_mode, dtype=np.int8))
-        self.chunk_rows += k
+        first = self._add_rows(i0, i1, pos, np.full(k, KIND_HOLE, dtype=np.int8))
         info = CycleInfo(d, self.cycle_r, self.cycle_z, self.retract_to_r, 1, False, initial,
                          r_level)
         self._add_motion(Block(i0, first, k, EVENT_MOTION, False, s, False, self.offset_t,

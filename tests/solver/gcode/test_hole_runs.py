@@ -16,6 +16,7 @@ from solver.errors import GcodeError
 from solver.gcode import KIND_HOLE, Program, read_program
 from solver.gcode.runs import MIN_RUN
 from tests.solver.gcode.rs274 import run_rs274
+from tests.solver.gcode.test_cycle_writer import _num as _cycle_num
 
 AX5 = ("X", "Y", "Z", "B", "C")
 AX3 = ("X", "Y", "Z")
@@ -24,23 +25,10 @@ PLANES = {"G17": ("X", "Y", "Z"), "G18": ("Z", "X", "Y"), "G19": ("Y", "Z", "X")
 
 
 def _num(rng: np.random.Generator, lo: float, hi: float) -> str:
-    v = float(rng.uniform(lo, hi))
-    style = int(rng.integers(0, 8))
-    if style == 0:
-        return f"{v:.4f}"
-    if style == 1:
-        return f"{v:.2f}"
-    if style == 2:
-        return str(int(v)) + "."
-    if style == 3:
-        return f"{v:+.3f}"
-    if style == 4:
-        return f"{v / 100:.4f}".replace("0.", ".", 1)  # `.25`, `-.25`
-    if style == 5:
-        return f"{v:.6f}"  # more decimals than the resolution
-    if style == 6:
-        return f"{v:.5f}"  # the inch resolution
-    return str(int(v))
+    """test_cycle_writer's number styles, and now and then one at the inch resolution."""
+    if rng.random() < 0.125:
+        return f"{rng.uniform(lo, hi):.5f}"
+    return _cycle_num(rng, lo, hi)
 
 
 def _hole(rng: np.random.Generator, plane: str, low: bool) -> str:
