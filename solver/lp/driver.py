@@ -49,6 +49,13 @@ AT_BOUND_GENERAL = 1e-9
 EDGE_TOL = 1e-8
 # Bound-limited points per block of the general solver (independent points, so any split works).
 BLOCK = 1000
+# Initial half-width of a repair window (points). Any width gives the path's optimum (a window
+# whose edge binds is retried wider); smaller windows are cheaper where they need no retry. On
+# the bench's programs 4 needs none (3 neither; 2 and 1 retry a face pass), and against 10 it
+# leaves out the margins of the five-axis points beside the face passes: the 10^5-line
+# program's first repair round 0.85-0.96 -> 0.78-0.90 s, its second 1,568 -> 779 points
+# (alternating runs); the first solve's objective the same to 7e-12 relative.
+WINDOW = 4
 
 
 def _windows(
@@ -135,7 +142,7 @@ def solve(
     *,
     rank_tol: float = 1e-9,
     sigma_floor: float = 0.0,
-    window: int = 10,
+    window: int = WINDOW,
     keep: np.ndarray | None = None,
     threads: int | None = None,
     factor: Factorization | None = None,
