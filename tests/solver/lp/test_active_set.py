@@ -211,3 +211,32 @@ def test_large_stages_go_through_it(monkeypatch: pytest.MonkeyPatch) -> None:
     assert d is not None and ref is not None
     assert _feasible(stage, d, 1e-9)
     assert _objective(stage, d) == pytest.approx(_objective(stage, ref), rel=1e-8)
+
+
+def test_a_plate_program_gets_the_same_corrections_with_and_without_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """End to end: a plate-drilling program (one G81 cycle of 8,000 holes: its least-squares
+    stage has 24,015 variables after the holds are substituted) is compensated through the
+    active set, and the corrections are those of the interior-point path."""
+    import solver.api as api
+    from bench.drilling import drilling_text
+
+    machine = api.load_machine(api.bundled_machines()["demo-wCBXbZYt"])
+    text = drilling_text(8000)
+    used: list[bool] = []
+    orig = active_set.solve_lsq
+
+    def spy(s):  # type: ignore[no-untyped-def]
+        y = orig(s)
+        used.append(y is not None)
+        return y
+
+    monkeypatch.setattr(active_set, "solve_lsq", spy)
+    options = api.CompensateOptions(include_points=False)
+    fast = api.compensate_program(text, machine, "optimized", (), options)
+    assert True in used
+    monkeypatch.setattr(active_set, "solve_lsq", lambda s: None)
+    slow = api.compensate_program(text, machine, "optimized", (), options)
+    np.testing.assert_allclose(fast.outcome.correction, slow.outcome.correction, atol=1e-6)
+    assert fast.summary.flags == slow.summary.flags
