@@ -62,6 +62,15 @@ class RunInfo:
     t1: int
 
 
+def axis_columns(axes: tuple[str, ...]) -> np.ndarray:
+    """(16,) int64: the machine column of each token class that is an axis letter of `axes`,
+    -1 for the other classes."""
+    col_of = np.full(16, -1, dtype=np.int64)
+    for c, a in enumerate(axes):
+        col_of[C_AXIS + AXIS_ORDER.index(a)] = c
+    return col_of
+
+
 def parse_run(scan: TextScan, i0: int, i1: int, axes: tuple[str, ...], start_motion: int,
               start_feed: float
               ) -> tuple[RunInfo, np.ndarray, np.ndarray, np.ndarray] | np.ndarray:
@@ -69,9 +78,7 @@ def parse_run(scan: TextScan, i0: int, i1: int, axes: tuple[str, ...], start_mot
     of each line; or the (sorted, absolute) lines that must go line by line instead (a value
     beyond MAX_ABS_VALUE, as the line path reports; or a number with two points)."""
     k, n = i1 - i0, len(axes)
-    col_of = np.full(16, -1, dtype=np.int64)
-    for c, a in enumerate(axes):
-        col_of[C_AXIS + AXIS_ORDER.index(a)] = c
+    col_of = axis_columns(axes)
     present = np.zeros(k * n, dtype=bool)
     vals = np.zeros(k * n)
     motion = np.full(k, -1, dtype=np.int64)
@@ -259,9 +266,7 @@ def write_run(w: Writer, b: Block, corr: np.ndarray) -> bool:
     unit = 10.0 ** -res
     prev = np.asarray(w._prev(b), dtype=np.float64)
     applied0 = np.asarray(w.applied)
-    col_of = np.full(16, -1, dtype=np.int64)
-    for c, letter in enumerate(d.axes):
-        col_of[C_AXIS + AXIS_ORDER.index(letter)] = c
+    col_of = axis_columns(d.axes)
     if b.incremental:
         t0 = (prev + applied0) / scale
         before = np.zeros(n)  # the previous line's total (G91: steps from t0)

@@ -43,8 +43,8 @@ from solver.gcode.numbers import (
     round_to,
 )
 from solver.gcode.program import ArcDeviation, ProgramData, WriteResult
-from solver.gcode.runs import _axis_words, write_run
-from solver.gcode.scan import AXIS_ORDER, C_AXIS, _text
+from solver.gcode.runs import _axis_words, axis_columns, write_run
+from solver.gcode.scan import _text
 from solver.gcode.tokens import WORD_RE, Word, tokenize_line
 
 ROTARY = frozenset("ABC")
@@ -485,10 +485,7 @@ class Writer:
         if _text is None or scan is None or cy is None or info is None:
             return False
         i0, k, n = b.index, b.count, self.n
-        col_of = np.full(16, -1, dtype=np.int64)
-        for c, letter in enumerate(self.d.axes):
-            col_of[C_AXIS + AXIS_ORDER.index(letter)] = c
-        wd = _axis_words(scan, info.t0, info.t1, 0, col_of)
+        wd = _axis_words(scan, info.t0, info.t1, 0, axis_columns(self.d.axes))
         a = int(scan.starts[i0])
         starts = np.ascontiguousarray(scan.starts[i0:i0 + k + 1], dtype=np.int64) - a
         s = b.scale

@@ -157,7 +157,7 @@ def _simple_line(rng: np.random.Generator) -> str:
 def test_compiled_axis_words_match_numpy(seed: int, lines: int) -> None:
     """`_text.axis_words` gives `runs._axis_words_numpy`'s arrays on the tokens of any range
     of whole lines (blanks around numbers, CR, lower-case letters, N / G / F words)."""
-    from solver.gcode.scan import AXIS_ORDER, C_AXIS, TextScan
+    from solver.gcode.scan import TextScan
 
     rng = np.random.default_rng(seed)
     text = "\n".join(_simple_line(rng) for _ in range(lines))
@@ -165,9 +165,7 @@ def test_compiled_axis_words_match_numpy(seed: int, lines: int) -> None:
         text += "\n"
     axes = ("X", "Y", "Z", "B", "C")
     scan = TextScan(text, axes)
-    col_of = np.full(16, -1, dtype=np.int64)
-    for c, letter in enumerate(axes):
-        col_of[C_AXIS + AXIS_ORDER.index(letter)] = c
+    col_of = runs.axis_columns(axes)
     i0 = int(rng.integers(0, lines))
     i1 = int(rng.integers(i0 + 1, lines + 1))
     t0, t1 = (int(t) for t in scan.token_index([int(scan.starts[i0]), int(scan.starts[i1])]))

@@ -191,18 +191,24 @@ def test_no_answer_where_it_cannot_certify_one() -> None:
     assert active_set.solve_lsq(replace(stage, weights=np.ones(stage.K))) is None
 
 
-def test_large_stages_go_through_it(monkeypatch: pytest.MonkeyPatch) -> None:
-    stage = _cycle_stage(2, holes=7000)  # 21,000 + 14,000 variables, 7,000 - 1 holds
-    assert stage.K * stage.n >= backends.LOOSE_BOUNDS_MIN
-    used = []
+def _answers(monkeypatch: pytest.MonkeyPatch) -> list[bool]:
+    """Whether each call of `active_set.solve_lsq` from now on gave an answer."""
+    used: list[bool] = []
     orig = active_set.solve_lsq
 
-    def spy(s):  # type: ignore[no-untyped-def]
+    def spy(s: Stage) -> np.ndarray | None:
         y = orig(s)
         used.append(y is not None)
         return y
 
     monkeypatch.setattr(active_set, "solve_lsq", spy)
+    return used
+
+
+def test_large_stages_go_through_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    stage = _cycle_stage(2, holes=7000)  # 21,000 + 14,000 variables, 7,000 - 1 holds
+    assert stage.K * stage.n >= backends.LOOSE_BOUNDS_MIN
+    used = _answers(monkeypatch)
     d = solve_stage(stage, "highs")
     assert used == [True]  # after the holds were substituted
     monkeypatch.setattr(backends, "LOOSE_BOUNDS_MIN", 10**9)
@@ -224,15 +230,7 @@ def test_a_plate_program_gets_the_same_corrections_with_and_without_it(
 
     machine = api.load_machine(api.bundled_machines()["demo-wCBXbZYt"])
     text = drilling_text(8000)
-    used: list[bool] = []
-    orig = active_set.solve_lsq
-
-    def spy(s):  # type: ignore[no-untyped-def]
-        y = orig(s)
-        used.append(y is not None)
-        return y
-
-    monkeypatch.setattr(active_set, "solve_lsq", spy)
+    used = _answers(monkeypatch)
     options = api.CompensateOptions(include_points=False)
     fast = api.compensate_program(text, machine, "optimized", (), options)
     assert True in used
