@@ -839,6 +839,132 @@ done:
     return result;
 }
 
+/* run_words(raw, tok_pos, tok_code, s0, t0, t1, col_of, codes, params, present, vals, motion,
+ *           feed, has_feed) -> status
+ * The words of a run of k simple lines (runs.parse_run, whose numpy code is the tests'
+ * reference): tokens t0..t1 of the scan, which start at byte s0 of raw and hold the run's k
+ * line feeds; codes = (c_lf, c_axis, c_g, c_f); params = (max_abs, start_motion, start_feed).
+ * Each letter's number is the one plain number between it and the next token (parse_region);
+ * an axis word sets present / vals (k * n, n = the machine's axes), a G word the line's motion
+ * (0 for G0, 10 otherwise), an F word its feed; motion and feed are then forward-filled from
+ * the start values, has_feed[line] = 1 where the line has an F. Returns 0, or -1 whenever
+ * anything is not regular (a region with no number, two or one that is not plain, a value of
+ * at least max_abs, a number char before the first letter or after a line feed, another count
+ * of lines): the numpy path then decides, and reports, exactly as before. */
+static PyObject *run_words(PyObject *self, PyObject *args)
+{
+    PyObject *o[12];
+    Py_buffer v[12];
+    Py_ssize_t s0, t0, t1;
+    int got = 0;
+    PyObject *result = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOnnnOOOOOOOO", &o[0], &o[1], &o[2], &s0, &t0, &t1, &o[3],
+                          &o[4], &o[5], &o[6], &o[7], &o[8], &o[9], &o[10]))
+        return NULL;
+    for (; got < 11; got++) {
+        int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (got >= 6 ? PyBUF_WRITABLE : 0);
+        if (PyObject_GetBuffer(o[got], &v[got], flags) < 0) goto done;
+    }
+    const uint8_t *buf = (const uint8_t *)v[0].buf;
+    Py_ssize_t nbuf = v[0].len;
+    Py_ssize_t ipos = v[1].itemsize, ntok = v[1].len / (ipos ? ipos : 1);
+    const uint8_t *code = (const uint8_t *)v[2].buf;
+    const int64_t *col_of = (const int64_t *)v[3].buf;
+    const int64_t *codes = (const int64_t *)v[4].buf;
+    const double *params = (const double *)v[5].buf;
+    uint8_t *present = (uint8_t *)v[6].buf;
+    double *vals = (double *)v[7].buf;
+    int64_t *motion = (int64_t *)v[8].buf;
+    double *feed = (double *)v[9].buf;
+    uint8_t *has_feed = (uint8_t *)v[10].buf;
+    Py_ssize_t k = v[8].len / 8, n = k ? v[6].len / k : 0;
+    if ((ipos != 4 && ipos != 8) || v[2].itemsize != 1 || v[2].len != ntok || v[3].len != 16 * 8 ||
+        v[4].len != 4 * 8 || v[5].len != 3 * 8 || v[6].itemsize != 1 || v[7].len != k * n * 8 ||
+        v[6].len != k * n || v[9].len != k * 8 || v[10].len != k || t0 < 0 || t1 < t0 ||
+        t1 >= ntok || s0 < 0 || s0 > nbuf) {
+        PyErr_SetString(PyExc_ValueError, "run_words: inconsistent arrays");
+        goto done;
+    }
+    const long c_lf = (long)codes[0], c_axis = (long)codes[1], c_g = (long)codes[2],
+               c_f = (long)codes[3];
+    const double max_abs = params[0];
+    int status = 0;
+#define POS(q) (ipos == 4 ? (Py_ssize_t)((const int32_t *)v[1].buf)[q] \
+                          : (Py_ssize_t)((const int64_t *)v[1].buf)[q])
+    for (Py_ssize_t t = t0; t <= t1; t++) {
+        Py_ssize_t at = POS(t);
+        if (at < s0 || at > nbuf || (t > t0 && at < POS(t - 1))) {
+            PyErr_SetString(PyExc_ValueError, "run_words: a token outside the text");
+            goto done;
+        }
+    }
+    Py_BEGIN_ALLOW_THREADS
+    memset(present, 0, (size_t)(k * n));
+    memset(vals, 0, (size_t)(k * n) * sizeof(double));
+    memset(has_feed, 0, (size_t)k);
+    for (Py_ssize_t i = 0; i < k; i++) {
+        motion[i] = -1;
+        feed[i] = 0.0;
+    }
+    /* before the first letter: no number */
+    for (Py_ssize_t b = s0; b < POS(t0) && !status; b++)
+        if (is_num_char(buf[b])) status = -1;
+    Py_ssize_t row = 0;
+    for (Py_ssize_t t = t0; t < t1 && !status; t++) {
+        long c = code[t];
+        Py_ssize_t s = POS(t) + 1, e = POS(t + 1);
+        if (s > e) s = e;
+        if (c == c_lf) {
+            row++;
+            /* the last line feed's region is the next line's, which is not the run's */
+            for (Py_ssize_t b = s; t + 1 < t1 && b < e; b++)
+                if (is_num_char(buf[b])) {
+                    status = -1;
+                    break;
+                }
+            continue;
+        }
+        double x;
+        if (row >= k || parse_region(buf + s, e - s, &x, 1) != 1 || !(fabs(x) < max_abs)) {
+            status = -1;
+            break;
+        }
+        if (c >= c_axis) {
+            int64_t col = col_of[c & 15];
+            if (col < 0 || col >= n) {
+                status = -1;
+                break;
+            }
+            present[row * n + col] = 1;
+            vals[row * n + col] = x;
+        } else if (c == c_g) {
+            motion[row] = x == 0.0 ? 0 : 10;
+        } else if (c == c_f) {
+            feed[row] = x;
+            has_feed[row] = 1;
+        }
+    }
+    /* the last line of a text without a final line feed: its feed is token t1, at nbuf */
+    if (!status && row != k && !(row == k - 1 && POS(t1) == nbuf)) status = -1;
+    if (!status) {
+        int64_t m = (int64_t)params[1];
+        double f = params[2];
+        for (Py_ssize_t i = 0; i < k; i++) {
+            if (motion[i] >= 0) m = motion[i];
+            motion[i] = m;
+            if (has_feed[i]) f = feed[i];
+            feed[i] = f;
+        }
+    }
+    Py_END_ALLOW_THREADS
+#undef POS
+    result = PyLong_FromLong(status);
+done:
+    for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);
+    return result;
+}
+
 static PyMethodDef splice_methods[] = {
     {"parse_numbers", parse_numbers, METH_VARARGS,
      "parse_numbers(region, out) -> count (-1 not plain numbers, -2 beyond the exact path, "
@@ -853,6 +979,9 @@ static PyMethodDef splice_methods[] = {
     {"holes", holes, METH_VARARGS,
      "holes(region, starts, ns, ne, lp, row, col, lower, corr, pos, hole, letters, drift, "
      "offset, applied, params) -> (bytes | None, changed, inserted, r_delta, z_delta)."},
+    {"run_words", run_words, METH_VARARGS,
+     "run_words(raw, tok_pos, tok_code, s0, t0, t1, col_of, codes, params, present, vals, "
+     "motion, feed, has_feed) -> 0, or -1 for the numpy path (GIL released)."},
     {"scan", scan, METH_VARARGS,
      "scan(raw, cls, pair, order, codes, starts, simple, tok_pos, tok_code) -> tokens (GIL "
      "released)."},

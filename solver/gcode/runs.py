@@ -32,6 +32,8 @@ if TYPE_CHECKING:
 MIN_RUN = 16  #: shorter runs go line by line (the numpy set-up would cost more)
 #: `_axis_words` in C where `_text` is built (tests compare it with the numpy code)
 COMPILED_WORDS = True
+#: `parse_run` in C where `_text` is built (tests compare it with the numpy code)
+COMPILED_RUNS = True
 MAX_ABS_VALUE = 1e9  #: a run with a larger word value goes line by line
 _CHUNK_LINES = 8192  #: lines per numpy pass of the writer (cache-sized arrays)
 _MAX_UNITS = 10**15  #: corrected numbers of more resolution units go line by line
@@ -79,6 +81,10 @@ def parse_run(scan: TextScan, i0: int, i1: int, axes: tuple[str, ...], start_mot
     beyond MAX_ABS_VALUE, as the line path reports; or a number with two points)."""
     k, n = i1 - i0, len(axes)
     col_of = axis_columns(axes)
+    if _text is not None and COMPILED_RUNS:
+        done = _parse_run_compiled(scan, i0, i1, k, n, col_of, start_motion, start_feed)
+        if done is not None:
+            return done
     present = np.zeros(k * n, dtype=bool)
     vals = np.zeros(k * n)
     motion = np.full(k, -1, dtype=np.int64)
@@ -119,6 +125,30 @@ def parse_run(scan: TextScan, i0: int, i1: int, axes: tuple[str, ...], start_mot
     tr = scan.token_index([bounds[0], bounds[-1]])
     info = RunInfo(present.reshape(k, n), vals.reshape(k, n), int(tr[0]), int(tr[1]))
     return info, motion, feed, has_feed
+
+
+def _parse_run_compiled(scan: TextScan, i0: int, i1: int, k: int, n: int, col_of: np.ndarray,
+                        start_motion: int, start_feed: float
+                        ) -> tuple[RunInfo, np.ndarray, np.ndarray, np.ndarray] | None:
+    """`parse_run`'s words in one compiled pass (`_text.run_words`); None when anything is not
+    regular (a value too large, a number that is not plain, ...): the numpy path then decides
+    and reports it, as before."""
+    assert _text is not None
+    s0 = int(scan.starts[i0])
+    t0, t1 = scan.token_index([s0, int(scan.starts[i1])])
+    present = np.empty((k, n), dtype=bool)
+    vals = np.empty((k, n))
+    motion = np.empty(k, dtype=np.int64)
+    feed = np.empty(k)
+    has_feed = np.empty(k, dtype=bool)
+    codes = np.array([C_LF, C_AXIS, C_G, C_F], dtype=np.int64)
+    params = np.array([MAX_ABS_VALUE, float(start_motion), float(start_feed)])
+    status = _text.run_words(scan.buf, scan.tok_pos, scan.tok_code, s0, int(t0), int(t1),
+                             np.ascontiguousarray(col_of, dtype=np.int64), codes, params,
+                             present.view(np.uint8), vals, motion, feed, has_feed.view(np.uint8))
+    if status != 0:
+        return None
+    return RunInfo(present, vals, int(t0), int(t1)), motion, feed, has_feed
 
 
 def _numbers(raw: bytes, s: int, e: int, expected: int) -> np.ndarray | None:

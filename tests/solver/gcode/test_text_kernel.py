@@ -175,3 +175,110 @@ def test_compiled_axis_words_match_numpy(seed: int, lines: int) -> None:
     for name in ("lp", "ns", "ne", "row", "col", "lower"):
         assert np.array_equal(getattr(got, name), getattr(want, name)), name
     assert len(want.lp) > 0
+
+
+def _parse_both(monkeypatch: pytest.MonkeyPatch, text: str, i0: int, i1: int,
+                motion: int = 10, feed: float = 500.0) -> tuple[object, object]:
+    from solver.gcode.scan import TextScan
+
+    axes = ("X", "Y", "Z", "B", "C")
+    scan = TextScan(text, axes)
+    got = runs.parse_run(scan, i0, i1, axes, motion, feed)
+    monkeypatch.setattr(runs, "COMPILED_RUNS", False)
+    want = runs.parse_run(scan, i0, i1, axes, motion, feed)
+    monkeypatch.setattr(runs, "COMPILED_RUNS", True)
+    return got, want
+
+
+def _assert_same_run(got: object, want: object) -> None:
+    if isinstance(want, np.ndarray):
+        assert isinstance(got, np.ndarray) and np.array_equal(got, want)
+        return
+    assert isinstance(got, tuple) and isinstance(want, tuple)
+    gi, wi = got[0], want[0]
+    assert np.array_equal(gi.present, wi.present)
+    assert np.array_equal(gi.values, wi.values)
+    assert np.array_equal(gi.values.view(np.int64), wi.values.view(np.int64))  # -0.0 too
+    assert (gi.t0, gi.t1) == (wi.t0, wi.t1)
+    for g, w in zip(got[1:], want[1:], strict=True):
+        assert g.dtype == w.dtype and np.array_equal(g, w)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**31), st.integers(1, 40))
+def test_compiled_run_words_match_numpy(seed: int, lines: int) -> None:
+    """`_text.run_words` (parse_run's compiled pass) gives the numpy path's words, motion
+    codes, feeds and feed marks on any range of whole simple lines."""
+    rng = np.random.default_rng(seed)
+    body = [_simple_line(rng) for _ in range(lines)]
+    text = "\n".join(body) + ("\n" if rng.random() < 0.5 else "")
+    i0 = int(rng.integers(0, lines))
+    i1 = int(rng.integers(i0 + 1, lines + 1))
+    calls: list[int] = []
+    real = runs._text.run_words  # type: ignore[union-attr]
+
+    def spy(*args: object) -> int:
+        calls.append(int(real(*args)))
+        return calls[-1]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(runs._text, "run_words", spy)
+        got, want = _parse_both(mp, text, i0, i1, int(rng.choice([0, 10])),
+                                float(rng.choice([0.0, 800.0])))
+    assert not isinstance(want, np.ndarray)
+    _assert_same_run(got, want)
+    assert calls == [0]  # the compiled pass decided it
+
+
+@pytest.mark.parametrize("bad", [
+    "X1.2.3 Y2", "X1e9 Y2", "X-1000000000 Y2", "N1000000000 X1", "X" + "9" * 17 + " Y1",
+    "X1 Y", "X1-2 Y3", "X.5. Y1",
+])
+def test_compiled_run_words_leave_irregular_runs_to_numpy(bad: str,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """A run with a value too large or a number that is not plain gets exactly the numpy
+    path's answer (the lines to go line by line, or the words numpy reads), and the compiled
+    pass does not decide it."""
+    text = "\n".join(["X1 Y2 Z3", "G1 X2 F100", bad, "X4 Y5", "x5 y6 c7"]) + "\n"
+    calls: list[int] = []
+    real = runs._text.run_words  # type: ignore[union-attr]
+
+    def spy(*args: object) -> int:
+        status = int(real(*args))
+        calls.append(status)
+        return status
+
+    monkeypatch.setattr(runs._text, "run_words", spy)
+    got, want = _parse_both(monkeypatch, text, 0, 5)
+    _assert_same_run(got, want)
+    assert calls == [-1]  # declined, numpy decided
+
+
+def test_compiled_run_words_on_a_corpus_like_program(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every run of the bench generator's program reads the same both ways (points included)."""
+    from bench.generate import program_text
+    from solver.gcode import read_program
+
+    text = program_text(6000)
+    axes = ("X", "Y", "Z", "B", "C")
+    calls: list[int] = []
+    real = runs._text.run_words  # type: ignore[union-attr]
+
+    def spy(*args: object) -> int:
+        calls.append(int(real(*args)))
+        return calls[-1]
+
+    monkeypatch.setattr(runs._text, "run_words", spy)
+    fast = read_program(text, axes)
+    assert len(calls) >= 5 and set(calls) == {0}
+    monkeypatch.setattr(runs, "COMPILED_RUNS", False)
+    slow = read_program(text, axes)
+    assert np.array_equal(fast._data.positions, slow._data.positions)
+    runs_fast = [b.run for b in fast._data.blocks if b.run is not None]
+    runs_slow = [b.run for b in slow._data.blocks if b.run is not None]
+    assert len(runs_fast) == len(runs_slow) >= 5
+    for a, b in zip(runs_fast, runs_slow, strict=True):
+        assert np.array_equal(a.present, b.present) and (a.t0, a.t1) == (b.t0, b.t1)
+        assert (a.values is None) == (b.values is None)
+        if a.values is not None:
+            assert np.array_equal(a.values, b.values)
