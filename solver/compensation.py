@@ -315,7 +315,8 @@ def compensate_points(
         relevant = np.ones((n_pts, 6), dtype=bool)
         R = FeatureFrames(np.zeros(0, dtype=np.intp), np.zeros((0, 3, 3)))
     error, outside_cal = _chunked_twist(k, q0, q0)
-    error_f = R.apply(error)
+    # in place: the unfiltered error is not read before the outcome computes it again
+    error_f = R.apply(error, in_place=True)
     lower, upper, travel_lo, travel_hi = _bounds(machine, q0, settings)
 
     # points already within tolerance keep exactly zero correction: no rounding noise is written
@@ -400,10 +401,10 @@ def compensate_points(
             free = lp.fastpath.solve_factored(
                 factor, b if every else b[:, rows], lazy_rhs=True
             ).delta
-            delta = np.clip(free, lower, upper)
+            delta = np.minimum(np.maximum(free, lower, out=free), upper, out=free)
             del free
-            residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
-            residual_f = R.apply(residual)
+            residual, _ = _chunked_twist(k, q0, _commanded(q0, delta, imposed, is_fixed))
+            residual_f = R.apply(residual, in_place=True)  # the unfiltered one is not read
     b = np.zeros((0, 6))
     problem: lp.CompensationLP | None = None
     nominal = q0 + imposed if is_fixed.any() else q0  # what the direction rules act on
@@ -460,7 +461,8 @@ def compensate_points(
         else:
             # the seed's regular compensation: Gauss-Newton, Jacobian at the current commands
             if iterations > 1:
-                A = R.apply(_chunked_jacobian(k, q0 + delta + imposed), in_place=True)
+                A = R.apply(_chunked_jacobian(k, _commanded(q0, delta, imposed, is_fixed)),
+                            in_place=True)
                 A *= ~is_fixed[:, None, :]
                 b = np.einsum("nij,nj->ni", A, delta) - residual_f
                 b[quiet] = 0.0
@@ -473,7 +475,7 @@ def compensate_points(
         delta = new_delta
         if progress:
             progress(iterations / (iterations + 1))
-        residual, _ = _chunked_twist(k, q0, q0 + delta + imposed)
+        residual, _ = _chunked_twist(k, q0, _commanded(q0, delta, imposed, is_fixed))
         residual_f = R.apply(residual)
         cancelled = _cancelled(residual_f, tol, relevant)
         if strategy == "optimized":
@@ -544,6 +546,15 @@ def _cancelled(residual_f: Array, tol: Array, relevant: Array) -> Array:
         out[sl] = np.all((np.abs(residual_f[sl]) <= tol) | ~relevant[sl], axis=1)
 
     thread_map(one, range(0, len(out), CHUNK))
+    return out
+
+
+def _commanded(q0: Array, delta: Array, imposed: Array, is_fixed: Array) -> Array:
+    """q0 + delta + imposed (N, n), internal units; without the sum of zeros when nothing
+    is imposed (one pass over the arrays instead of two)."""
+    out = q0 + delta
+    if is_fixed.any():
+        out += imposed
     return out
 
 
