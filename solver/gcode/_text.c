@@ -965,6 +965,55 @@ done:
     return result;
 }
 
+/* run_positions(present, values, start, scale, offset, incremental, out): the machine positions
+ * (k, n) of a run (runs.run_positions, whose numpy code is the tests' reference): from start
+ * (n), each present word sets its axis to values * scale + offset (G90), or adds values * scale
+ * to it (G91; an absent word adds 0.0, as the numpy cumulative sum does), row after row. */
+static PyObject *run_positions(PyObject *self, PyObject *args)
+{
+    PyObject *o[7];
+    Py_buffer v[7];
+    int incremental, got = 0;
+    PyObject *result = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOpO", &o[0], &o[1], &o[2], &o[3], &o[4], &incremental,
+                          &o[5]))
+        return NULL;
+    for (; got < 6; got++) {
+        int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (got == 5 ? PyBUF_WRITABLE : 0);
+        if (PyObject_GetBuffer(o[got], &v[got], flags) < 0) goto done;
+    }
+    Py_ssize_t n = v[2].len / 8, k = n ? v[1].len / 8 / n : 0;
+    if (v[0].itemsize != 1 || v[0].len != k * n || v[1].len != k * n * 8 || v[2].len != n * 8 ||
+        v[3].len != n * 8 || v[4].len != n * 8 || v[5].len != k * n * 8 || n > 16) {
+        PyErr_SetString(PyExc_ValueError, "run_positions: inconsistent arrays");
+        goto done;
+    }
+    const uint8_t *present = (const uint8_t *)v[0].buf;
+    const double *values = (const double *)v[1].buf, *start = (const double *)v[2].buf;
+    const double *scale = (const double *)v[3].buf, *offset = (const double *)v[4].buf;
+    double *out = (double *)v[5].buf;
+    Py_BEGIN_ALLOW_THREADS
+    double cur[16];
+    for (Py_ssize_t c = 0; c < n; c++) cur[c] = start[c];
+    for (Py_ssize_t r = 0; r < k; r++) {
+        for (Py_ssize_t c = 0; c < n; c++) {
+            Py_ssize_t j = r * n + c;
+            if (incremental)
+                cur[c] = cur[c] + (present[j] ? values[j] * scale[c] : 0.0);
+            else if (present[j])
+                cur[c] = values[j] * scale[c] + offset[c];
+            out[j] = cur[c];
+        }
+    }
+    Py_END_ALLOW_THREADS
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);
+    return result;
+}
+
 static PyMethodDef splice_methods[] = {
     {"parse_numbers", parse_numbers, METH_VARARGS,
      "parse_numbers(region, out) -> count (-1 not plain numbers, -2 beyond the exact path, "
@@ -982,6 +1031,8 @@ static PyMethodDef splice_methods[] = {
     {"run_words", run_words, METH_VARARGS,
      "run_words(raw, tok_pos, tok_code, s0, t0, t1, col_of, codes, params, present, vals, "
      "motion, feed, has_feed) -> 0, or -1 for the numpy path (GIL released)."},
+    {"run_positions", run_positions, METH_VARARGS,
+     "run_positions(present, values, start, scale, offset, incremental, out) (GIL released)."},
     {"scan", scan, METH_VARARGS,
      "scan(raw, cls, pair, order, codes, starts, simple, tok_pos, tok_code) -> tokens (GIL "
      "released)."},

@@ -32,7 +32,8 @@ if TYPE_CHECKING:
 MIN_RUN = 16  #: shorter runs go line by line (the numpy set-up would cost more)
 #: `_axis_words` in C where `_text` is built (tests compare it with the numpy code)
 COMPILED_WORDS = True
-#: `parse_run` in C where `_text` is built (tests compare it with the numpy code)
+#: `parse_run` and `run_positions` in C where `_text` is built (tests compare them with the
+#: numpy code)
 COMPILED_RUNS = True
 MAX_ABS_VALUE = 1e9  #: a run with a larger word value goes line by line
 _CHUNK_LINES = 8192  #: lines per numpy pass of the writer (cache-sized arrays)
@@ -180,6 +181,22 @@ def _forward_fill(values: np.ndarray, mask: np.ndarray, initial: float) -> np.nd
 def run_positions(words: RunInfo, start: np.ndarray, scale: np.ndarray, offset: np.ndarray,
                   incremental: bool) -> np.ndarray:
     """(k, n) machine positions of a run from `start` (n,), per-axis `scale` (mm per unit)."""
+    assert words.values is not None
+    k, n = words.values.shape
+    out = np.empty((k, n))
+    if _text is not None and COMPILED_RUNS:
+        _text.run_positions(np.ascontiguousarray(words.present).view(np.uint8),
+                            np.ascontiguousarray(words.values, dtype=np.float64),
+                            *(np.ascontiguousarray(a, dtype=np.float64).reshape(n)
+                              for a in (start, scale, offset)),
+                            incremental, out)  # fmt: skip
+        return out
+    return _run_positions_numpy(words, start, scale, offset, incremental)
+
+
+def _run_positions_numpy(words: RunInfo, start: np.ndarray, scale: np.ndarray,
+                         offset: np.ndarray, incremental: bool) -> np.ndarray:
+    """`run_positions` in numpy (the reference of the compiled pass)."""
     assert words.values is not None
     k, n = words.values.shape
     out = np.empty((k, n))

@@ -282,3 +282,23 @@ def test_compiled_run_words_on_a_corpus_like_program(monkeypatch: pytest.MonkeyP
         assert (a.values is None) == (b.values is None)
         if a.values is not None:
             assert np.array_equal(a.values, b.values)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**31), st.integers(1, 50), st.booleans())
+def test_compiled_run_positions_match_numpy(seed: int, k: int, incremental: bool) -> None:
+    """`_text.run_positions` gives the numpy path's positions bit for bit (G90 with scale and
+    offset, G91 summed step after step, absent words, signed zeros)."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 7))
+    present = rng.random((k, n)) < 0.6
+    values = np.where(present, np.round(rng.uniform(-500, 500, (k, n)), int(rng.integers(0, 6))),
+                      0.0)
+    values[rng.random((k, n)) < 0.05] = -0.0
+    info = runs.RunInfo(present, values, 0, 0)
+    start = rng.uniform(-100, 100, n) * (rng.random(n) < 0.8)
+    scale = rng.choice([1.0, 25.4, 1 / 3], n)
+    offset = rng.uniform(-10, 10, n) * (rng.random(n) < 0.5)
+    got = runs.run_positions(info, start, scale, offset, incremental)
+    want = runs._run_positions_numpy(info, start, scale, offset, incremental)
+    assert np.array_equal(got.view(np.int64), want.view(np.int64))
