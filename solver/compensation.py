@@ -355,10 +355,9 @@ def compensate_points(
     # Newton) method, contracting by about |delta| ~ 1e-4 per step, and it keeps a pole a pole:
     # at B = 0 a Jacobian re-evaluated at B + dB would trade a tiny EAV for a huge C motion.
     A = R.apply(_chunked_jacobian(k, q0), in_place=True)
-    A *= relevant[:, :, None]
-    A[unknown] = 0.0
     # a zero column keeps an imposed axis out of every basis of the fast path
-    A *= ~is_fixed[:, None, :]
+    _keep_entries(A, relevant, ~is_fixed if is_fixed.any() else None)
+    A[unknown] = 0.0
     if strategy == "optimized" and settings.direction_constraints and settings.idle_axes != "free":
         # An axis the program never moves (a clamped rotary axis in 3+2 work) gets no motion
         # at all: any correction would be new motion, and holding one constant offset would
@@ -547,6 +546,20 @@ def _cancelled(residual_f: Array, tol: Array, relevant: Array) -> Array:
 
     thread_map(one, range(0, len(out), CHUNK))
     return out
+
+
+def _keep_entries(A: Array, rows: Array, cols: Array | None) -> None:
+    """A (N, 6, n) *= rows (N, 6) [:, :, None] and cols (N, n) [:, None, :] (None: all kept),
+    in place, in batches on the thread pool (one pass over the 240 MB of a 10^6-point Jacobian
+    instead of two single-threaded ones)."""
+
+    def one(s: int) -> None:
+        block = A[s : s + CHUNK]
+        block *= rows[s : s + CHUNK, :, None]
+        if cols is not None:
+            block *= cols[s : s + CHUNK, None, :]
+
+    thread_map(one, range(0, A.shape[0], CHUNK))
 
 
 def _commanded(q0: Array, delta: Array, imposed: Array, is_fixed: Array) -> Array:
