@@ -590,9 +590,7 @@ def solve_factored(
             continue
         members = members[want[members] & ~is_special[members]]
         jobs += [(members[s : s + CHUNK], rows, True) for s in range(0, members.size, CHUNK)]
-    fs = np.zeros((0, m))
     if fac.special.size:
-        fs = np.einsum("kij,kj->ki", fac.rhs_map, S[None, :] * b[fac.special])  # (Ns, r_max)
         sp_want = want[fac.special]
         rk = fac.rank[fac.special]
         for r in np.unique(rk[sp_want]).tolist():
@@ -615,6 +613,7 @@ def solve_factored(
             _basic.best_basic_rows(A, b_c, sel.astype(np.int64, copy=False),
                                    rows.astype(np.int64, copy=False), S, w, fac.basis,
                                    fac.signs, y, BASIS_DET_RATIO)  # fmt: skip
+            y[sel] /= w[None, :]  # delta = y / w, each job its own points
             return
         if certified:  # E_k = (S A_k)[rows]: the y-system is M = S A / w on those rows
             assert isinstance(rows, np.ndarray)
@@ -623,11 +622,13 @@ def solve_factored(
         else:  # uncertified: sel indexes fac.special; their stored rank-r systems
             r, pts = int(rows), fac.special[sel]
             M = fac.E.special_rows(sel)[:, :r] / (fac.ysc[sel, :r, None] * w[None, None, :])
-            c = fs[sel, :r] / fac.ysc[sel, :r]
+            # the reduced right-hand side of these points only, on the job's thread
+            fs = np.einsum("kij,kj->ki", fac.rhs_map[sel], S[None, :] * b[pts])  # (len, r_max)
+            c = fs[:, :r] / fac.ysc[sel, :r]
         ys, cols, sg = best_basic_from(M, c, fac.basis[pts, :r].astype(np.intp),
                                        fac.signs[pts, :r])  # fmt: skip
         # jobs hold disjoint points: each writes its own rows (no list of all results)
-        y[pts] = ys
+        y[pts] = ys / w[None, :]
         fac.basis[pts, :r] = cols
         fac.signs[pts, :r] = sg
 
@@ -635,7 +636,7 @@ def solve_factored(
     rhs: np.ndarray | ReducedRHS = ReducedRHS(fac, b)
     if not lazy_rhs:
         rhs = rhs[np.arange(N)]
-    y /= w[None, :]  # delta = y / w, in y's own buffer
+    # delta = y / w was taken by each job on its points (rows no job wrote are 0)
     return FastResult(delta=y, rank=fac.rank, E=fac.E, f=rhs)
 
 
