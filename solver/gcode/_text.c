@@ -1014,6 +1014,149 @@ done:
     return result;
 }
 
+/* chunk_text(buf, a, z, r0, lp, ns, ne, row, col, lower, changed, inserted, units, res,
+ *            letters, line_start) -> bytes
+ * Bytes a..z of the text, rows r0.. of a run with its changed words renumbered and its words
+ * inserted (runs._chunk_text, whose numpy code is the tests' reference): the axis words are
+ * those of axis_words (lp, ns, ne, row, col in text order; lower per row from r0); changed,
+ * inserted (rows x n, uint8), units (rows x n, int64) the rows' edits; res, letters (n) per
+ * axis; line_start (rows) each row's first byte. A row's replaced numbers come in text order,
+ * then its inserted words in axis order after its last axis word (a blank before the letter
+ * when that word's letter starts the line or follows a blank or tab; the letter lower case
+ * when any word letter of the line is). A replaced number keeps an explicit '+' and a missing
+ * '0' before the point ('.5', '-.5'). The numbers are written as splice writes them. */
+static PyObject *chunk_text(PyObject *self, PyObject *args)
+{
+    PyObject *o[14];
+    Py_buffer v[14];
+    Py_ssize_t a, z, r0;
+    int got = 0;
+    PyObject *result = NULL;
+    int64_t *p = NULL, *q = NULL, *u = NULL, *rr = NULL;
+    uint8_t *fl = NULL, *le = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OnnnOOOOOOOOOOOO", &o[0], &a, &z, &r0, &o[1], &o[2], &o[3],
+                          &o[4], &o[5], &o[6], &o[7], &o[8], &o[9], &o[10], &o[11], &o[12]))
+        return NULL;
+    for (; got < 13; got++)
+        if (PyObject_GetBuffer(o[got], &v[got], PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) goto done;
+    const uint8_t *buf = (const uint8_t *)v[0].buf;
+    Py_ssize_t nbuf = v[0].len;
+    Py_ssize_t nw = v[1].len / 8, n = v[10].len / 8, rows = v[12].len / 8;
+    const int64_t *lp = v[1].buf, *ns = v[2].buf, *ne = v[3].buf, *row = v[4].buf,
+                  *col = v[5].buf, *units = v[9].buf, *res = v[10].buf, *start = v[12].buf;
+    const uint8_t *lower = v[6].buf, *changed = v[7].buf, *inserted = v[8].buf,
+                  *letters = v[11].buf;
+    if (v[0].itemsize != 1 || v[1].len != nw * 8 || v[2].len != nw * 8 || v[3].len != nw * 8 ||
+        v[4].len != nw * 8 || v[5].len != nw * 8 || v[6].itemsize != 1 || v[6].len < rows ||
+        v[7].len != rows * n || v[8].len != rows * n || v[9].len != rows * n * 8 ||
+        v[11].len != n || v[12].len != rows * 8 || a < 0 || z < a || z > nbuf || r0 < 0) {
+        PyErr_SetString(PyExc_ValueError, "chunk_text: inconsistent arrays");
+        goto done;
+    }
+    /* edits: at most one per word and one per (row, axis) */
+    Py_ssize_t cap = nw + rows * n, e = 0;
+    p = PyMem_Malloc((size_t)(cap ? cap : 1) * 8);
+    q = PyMem_Malloc((size_t)(cap ? cap : 1) * 8);
+    u = PyMem_Malloc((size_t)(cap ? cap : 1) * 8);
+    rr = PyMem_Malloc((size_t)(cap ? cap : 1) * 8);
+    fl = PyMem_Malloc((size_t)(cap ? cap : 1));
+    le = PyMem_Malloc((size_t)(cap ? cap : 1));
+    if (!p || !q || !u || !rr || !fl || !le) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (Py_ssize_t j = 0; j < nw;) {
+        Py_ssize_t rl = row[j] - r0, j1 = j;
+        if (rl < 0 || rl >= rows) {
+            PyErr_SetString(PyExc_ValueError, "chunk_text: a word outside the rows");
+            goto done;
+        }
+        while (j1 < nw && row[j1] == row[j]) j1++; /* words j..j1 of this row */
+        for (Py_ssize_t t = j; t < j1; t++) {
+            int64_t c = col[t];
+            if (c < 0 || c >= n || ns[t] < a || ne[t] > z || ns[t] >= nbuf || ns[t] > ne[t]) {
+                PyErr_SetString(PyExc_ValueError, "chunk_text: a word outside the text");
+                goto done;
+            }
+            if (!changed[rl * n + c]) continue;
+            uint8_t first = buf[ns[t]];
+            int sign = first == '+' || first == '-';
+            int lead = first == '.' || (sign && ns[t] + 1 < nbuf && buf[ns[t] + 1] == '.');
+            p[e] = ns[t];
+            q[e] = ne[t];
+            u[e] = units[rl * n + c];
+            rr[e] = res[c];
+            fl[e] = (uint8_t)((first == '+') | (lead << 1));
+            le[e] = 0;
+            e++;
+        }
+        Py_ssize_t last = j1 - 1, at = ne[last], l = lp[last];
+        int blank = l == start[rl] || (l > 0 && (buf[l - 1] == ' ' || buf[l - 1] == '\t')) ||
+                    (l == 0 && (buf[0] == ' ' || buf[0] == '\t'));
+        for (Py_ssize_t c = 0; c < n; c++) {
+            if (!inserted[rl * n + c]) continue;
+            p[e] = at;
+            q[e] = at;
+            u[e] = units[rl * n + c];
+            rr[e] = res[c];
+            fl[e] = (uint8_t)(blank << 2);
+            le[e] = (uint8_t)(letters[c] | (lower[rl] ? 32 : 0));
+            e++;
+        }
+        j = j1;
+    }
+    /* every simple line has an axis word, after which its insertions go: a row without one
+       (never passed) would lose them, so the numpy path is left to decide then */
+    Py_ssize_t wanted = 0, done_ins = 0;
+    for (Py_ssize_t k = 0; k < rows * n; k++) wanted += inserted[k] != 0;
+    for (Py_ssize_t j = 0; j < e; j++) done_ins += le[j] != 0;
+    if (wanted != done_ins) {
+        result = Py_None;
+        Py_INCREF(result);
+        goto done;
+    }
+    Py_ssize_t prev = a;
+    for (Py_ssize_t j = 0; j < e; j++) {
+        if (p[j] < prev || q[j] < p[j] || q[j] > z) {
+            PyErr_Format(PyExc_ValueError, "chunk_text %zd: bytes %lld..%lld are not sorted",
+                         j, (long long)p[j], (long long)q[j]);
+            goto done;
+        }
+        if (rr[j] < 1 || rr[j] > MAX_DECIMALS || u[j] <= -1000000000000000000LL ||
+            u[j] >= 1000000000000000000LL) {
+            PyErr_Format(PyExc_ValueError, "chunk_text %zd: number out of range", j);
+            goto done;
+        }
+        prev = q[j];
+    }
+    result = PyBytes_FromStringAndSize(NULL, (z - a) + e * MAX_TEXT);
+    if (!result) goto done;
+    char *dst = PyBytes_AS_STRING(result);
+    Py_ssize_t out_at = 0;
+    Py_BEGIN_ALLOW_THREADS
+    prev = a;
+    for (Py_ssize_t j = 0; j < e; j++) {
+        memcpy(dst + out_at, buf + prev, (size_t)(p[j] - prev));
+        out_at += p[j] - prev;
+        out_at += format_one(dst + out_at, u[j], rr[j], fl[j], le[j]);
+        prev = q[j];
+    }
+    memcpy(dst + out_at, buf + prev, (size_t)(z - prev));
+    out_at += z - prev;
+    Py_END_ALLOW_THREADS
+    if (_PyBytes_Resize(&result, out_at) < 0) result = NULL;
+done:
+    PyMem_Free(p);
+    PyMem_Free(q);
+    PyMem_Free(u);
+    PyMem_Free(rr);
+    PyMem_Free(fl);
+    PyMem_Free(le);
+    for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);
+    return result;
+}
+
 static PyMethodDef splice_methods[] = {
     {"parse_numbers", parse_numbers, METH_VARARGS,
      "parse_numbers(region, out) -> count (-1 not plain numbers, -2 beyond the exact path, "
@@ -1033,6 +1176,9 @@ static PyMethodDef splice_methods[] = {
      "motion, feed, has_feed) -> 0, or -1 for the numpy path (GIL released)."},
     {"run_positions", run_positions, METH_VARARGS,
      "run_positions(present, values, start, scale, offset, incremental, out) (GIL released)."},
+    {"chunk_text", chunk_text, METH_VARARGS,
+     "chunk_text(buf, a, z, r0, lp, ns, ne, row, col, lower, changed, inserted, units, res, "
+     "letters, line_start) -> bytes (GIL released for the copy)."},
     {"scan", scan, METH_VARARGS,
      "scan(raw, cls, pair, order, codes, starts, simple, tok_pos, tok_code) -> tokens (GIL "
      "released)."},

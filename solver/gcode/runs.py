@@ -35,6 +35,9 @@ COMPILED_WORDS = True
 #: `parse_run` and `run_positions` in C where `_text` is built (tests compare them with the
 #: numpy code)
 COMPILED_RUNS = True
+#: a written chunk's edits found and spliced in one compiled pass (`_text.chunk_text`; the numpy
+#: code, whose numbers `_text.splice` writes, is the tests' reference)
+COMPILED_CHUNKS = True
 MAX_ABS_VALUE = 1e9  #: a run with a larger word value goes line by line
 _CHUNK_LINES = 8192  #: lines per numpy pass of the writer (cache-sized arrays)
 _MAX_UNITS = 10**15  #: corrected numbers of more resolution units go line by line
@@ -400,6 +403,20 @@ def _chunk_text(scan: TextScan, i0: int, r0: int, a: int, z: int, wd: _Words,
     `inserted`, `units` are those rows') with changed words renumbered and words inserted."""
     n = changed.shape[1]
     buf = scan.buf
+    if _text is not None and COMPILED_CHUNKS:
+        rows = len(changed)
+        text = _text.chunk_text(
+            buf, a, z, r0, wd.lp, wd.ns, wd.ne, wd.row, wd.col,
+            np.ascontiguousarray(wd.lower).view(np.uint8),
+            np.ascontiguousarray(changed).view(np.uint8),
+            np.ascontiguousarray(inserted).view(np.uint8),
+            np.ascontiguousarray(units, dtype=np.int64),
+            np.ascontiguousarray(res, dtype=np.int64), np.ascontiguousarray(letters),
+            np.ascontiguousarray(scan.starts[i0 + r0:i0 + r0 + rows], dtype=np.int64),
+        )  # fmt: skip
+        if text is not None:
+            out: bytes = text
+            return out
     nw = len(wd.row)
     # Last axis word of each row (every simple line has one): inserted words go after it.
     last = np.append(np.flatnonzero(wd.row[1:] != wd.row[:-1]), nw - 1)
@@ -448,8 +465,8 @@ def _chunk_text(scan: TextScan, i0: int, r0: int, a: int, z: int, wd: _Words,
         pre_blank[slot_ins] = (lp == line_start) | _BLANK_BYTE[buf[np.maximum(lp - 1, 0)]]
     if _text is not None:
         flags = (plus | (lead << 1) | (pre_blank << 2)).astype(np.uint8)
-        out: bytes = _text.splice(buf[a:z], p - a, q - a, u, r, flags, pre_letter)
-        return out
+        spliced: bytes = _text.splice(buf[a:z], p - a, q - a, u, r, flags, pre_letter)
+        return spliced
     mat, start = _format(u, r, np.unique(res).tolist(), plus, lead, pre_letter, pre_blank)
     return _splice_numpy(buf[a:z], p - a, q - a, mat, start)
 

@@ -302,3 +302,57 @@ def test_compiled_run_positions_match_numpy(seed: int, k: int, incremental: bool
     got = runs.run_positions(info, start, scale, offset, incremental)
     want = runs._run_positions_numpy(info, start, scale, offset, incremental)
     assert np.array_equal(got.view(np.int64), want.view(np.int64))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**31), st.integers(1, 40))
+def test_compiled_chunk_text_matches_numpy(seed: int, lines: int) -> None:
+    """`_text.chunk_text` writes a chunk's edits as `_chunk_text`'s numpy code does: replaced
+    numbers in any style ('+', '.5', '-.5', blanks before the number), inserted words after a
+    line's last axis word (a blank or not, lower case or not), signs, resolutions 1..6."""
+    from solver.gcode.scan import TextScan
+
+    rng = np.random.default_rng(seed)
+    styles = ["+1.5", ".25", "-.75", "-0.5", "12", "+.5", "-3.", "+0.125"]
+
+    def line() -> str:
+        if rng.random() < 0.5:
+            return _simple_line(rng)
+        # every word in one of the rarer number styles
+        words = [f"{a}{rng.choice(['', ' '])}{rng.choice(styles)}"
+                 for a in rng.permutation(list("XYZBC"))[: int(rng.integers(1, 6))]]
+        return str(rng.choice(["", " ", "\t"])) + str(rng.choice([" ", ""])).join(words)
+
+    body = [line() for _ in range(lines)]
+    text = "\n".join(body) + "\n"
+    axes = ("X", "Y", "Z", "B", "C")
+    scan = TextScan(text, axes)
+    simple = np.flatnonzero(scan.simple[:lines])
+    if simple.size == 0:
+        return
+    # a range of consecutive simple lines (what a run is)
+    i0 = int(rng.choice(simple))
+    i1 = i0
+    while i1 < lines and scan.simple[i1]:
+        i1 += 1
+    col_of = runs.axis_columns(axes)
+    t0, t1 = (int(t) for t in scan.token_index([int(scan.starts[i0]), int(scan.starts[i1])]))
+    wd = runs._axis_words(scan, t0, t1, 0, col_of)
+    rows, n = i1 - i0, len(axes)
+    present = np.zeros((rows, n), dtype=bool)
+    present[wd.row, wd.col] = True
+    changed = present & (rng.random((rows, n)) < 0.5)
+    inserted = ~present & (rng.random((rows, n)) < 0.3)
+    res = rng.integers(1, 7, n)
+    units = rng.integers(-10**9, 10**9, (rows, n)) * (rng.random((rows, n)) < 0.9)
+    letters = np.array([ord(a) for a in axes], dtype=np.uint8)
+    a, z = int(scan.starts[i0]), int(scan.starts[i1])
+    got = runs._chunk_text(scan, i0, 0, a, z, wd, changed, inserted, units, res, letters)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(runs, "COMPILED_CHUNKS", False)
+        want = runs._chunk_text(scan, i0, 0, a, z, wd, changed, inserted, units, res, letters)
+        if changed.any() or inserted.any():
+            mp.setattr(runs, "_text", None)  # the numpy formatter as well
+            assert runs._chunk_text(scan, i0, 0, a, z, wd, changed, inserted, units, res,
+                                    letters) == want
+    assert got == want
