@@ -11,6 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.errors import OptionsError
+from solver.threads import thread_map
+
+# elements per batch of the finiteness check (a few MB: no array-sized temporary)
+_FINITE_BATCH = 1 << 20
 
 IDLE_POLICIES = ("monotone", "hold", "free")
 
@@ -87,9 +91,19 @@ def _as_float(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
         raise OptionsError(f"{name} must be a numeric array") from exc
     if arr.shape != shape:
         raise OptionsError(f"{name} must have shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not _all_finite(arr):
         raise OptionsError(f"{name} must be finite")
     return arr
+
+
+def _all_finite(arr: np.ndarray) -> bool:
+    """np.all(np.isfinite(arr)), in batches side by side on the thread pool (the (N, m, n)
+    Jacobian of a 10^6-point path is 30 million entries, checked at every solve)."""
+    flat = arr.reshape(-1)
+    if flat.size <= _FINITE_BATCH:
+        return bool(np.all(np.isfinite(flat)))
+    starts = range(0, flat.size, _FINITE_BATCH)
+    return all(thread_map(lambda s: bool(np.isfinite(flat[s:s + _FINITE_BATCH]).all()), starts))
 
 
 def validate(problem: CompensationLP) -> CompensationLP:

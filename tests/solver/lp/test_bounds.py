@@ -123,3 +123,27 @@ def test_singular_point_with_binding_bounds_is_constrained() -> None:
     assert np.all(tight.status == 2)
     worse = np.sum(tight.residual**2, axis=1) > np.sum(loose.residual**2, axis=1)
     assert np.all(worse)
+
+
+@pytest.mark.parametrize("where", [0, 1_234_567, -1])
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("field", ["A", "b", "nominal"])
+def test_non_finite_inputs_are_refused_wherever_they_are(where: int, bad: float,
+                                                         field: str) -> None:
+    """One NaN or infinity anywhere in A, b or nominal is an OptionsError naming it, also in
+    a path long enough for the batched check (its first, a middle and its last batch)."""
+    from solver.lp.problem import CompensationLP, validate
+
+    N, m, n = 60_000, 6, 5  # A: 1.8 million entries, two batches of the check
+    A = np.zeros((N, m, n))
+    b = np.zeros((N, m))
+    nominal = np.zeros((N, n))
+    arrays = {"A": A, "b": b, "nominal": nominal}
+    flat = arrays[field].reshape(-1)
+    flat[where % flat.size] = bad
+    problem = CompensationLP(A, b, np.ones(m), np.zeros(m), np.ones(n), np.full((N, n), -1.0),
+                             np.full((N, n), 1.0), nominal)
+    with pytest.raises(OptionsError, match=f"{field} must be finite"):
+        validate(problem)
+    flat[where % flat.size] = 0.0
+    validate(problem)  # and accepted once it is finite
