@@ -139,7 +139,10 @@ class Outcome:
     iterations: int
 
 
-def _chunked_twist(k: Kinematics, q_desired: Array, q_command: Array) -> tuple[Array, Array]:
+def _chunked_twist(k: Kinematics, q_desired: Array, q_command: Array,
+                   *plus: Array) -> tuple[Array, Array]:
+    """Residual twists (N, 6) and outside-calibration marks (N,) of the commands q_command
+    (N, n) + each array of `plus` ((N, n) or (1, n)), summed per batch (no (N, n) sum)."""
     if len(q_desired) == 0:
         return np.zeros((0, 6)), np.zeros(0, dtype=bool)
     n_pts = len(q_desired)
@@ -147,8 +150,11 @@ def _chunked_twist(k: Kinematics, q_desired: Array, q_command: Array) -> tuple[A
     outside = np.empty(n_pts, dtype=bool)
 
     def one(s: int) -> None:  # each batch writes its own rows: no list of parts to join
+        q = q_command[s : s + CHUNK]
+        for p in plus:
+            q = q + (p if len(p) == 1 else p[s : s + CHUNK])
         twist[s : s + CHUNK], outside[s : s + CHUNK] = k.residual_twist(
-            q_desired[s : s + CHUNK], q_command[s : s + CHUNK]
+            q_desired[s : s + CHUNK], q
         )
 
     thread_map(one, range(0, n_pts, CHUNK))
@@ -402,7 +408,7 @@ def compensate_points(
             ).delta
             delta = np.minimum(np.maximum(free, lower, out=free), upper, out=free)
             del free
-            residual, _ = _chunked_twist(k, q0, _commanded(q0, delta, imposed, is_fixed))
+            residual, _ = _chunked_twist(k, q0, q0, *_added(delta, imposed, is_fixed))
             residual_f = R.apply(residual, in_place=True)  # the unfiltered one is not read
     b = np.zeros((0, 6))
     problem: lp.CompensationLP | None = None
@@ -474,7 +480,7 @@ def compensate_points(
         delta = new_delta
         if progress:
             progress(iterations / (iterations + 1))
-        residual, _ = _chunked_twist(k, q0, _commanded(q0, delta, imposed, is_fixed))
+        residual, _ = _chunked_twist(k, q0, q0, *_added(delta, imposed, is_fixed))
         residual_f = R.apply(residual)
         cancelled = _cancelled(residual_f, tol, relevant)
         if strategy == "optimized":
@@ -485,7 +491,8 @@ def compensate_points(
             # what they are. A constrained point's relaxed optimum need not be unique (a face
             # of the LP), so a step criterion would chase an interior-point solver's choice of
             # vertex.
-            reached = _reached(residual_f[:, rows], relevant[:, rows], tol[rows], left)
+            reached = (_reached(residual_f, relevant, tol, left) if every
+                       else _reached(residual_f[:, rows], relevant[:, rows], tol[rows], left))
             settled = (status == lp.problem.STATUS_CONSTRAINED) | (
                 (status == lp.problem.STATUS_SINGULAR) & reached
             )
@@ -560,6 +567,11 @@ def _keep_entries(A: Array, rows: Array, cols: Array | None) -> None:
             block *= cols[s : s + CHUNK, None, :]
 
     thread_map(one, range(0, A.shape[0], CHUNK))
+
+
+def _added(delta: Array, imposed: Array, is_fixed: Array) -> tuple[Array, ...]:
+    """What the commands add to q0: delta, and imposed where an axis is imposed."""
+    return (delta, imposed) if is_fixed.any() else (delta,)
 
 
 def _commanded(q0: Array, delta: Array, imposed: Array, is_fixed: Array) -> Array:

@@ -355,3 +355,26 @@ def test_outcome_residual_is_the_twist_at_the_corrections_written() -> None:
     want, _ = k.residual_twist_numpy(k.to_internal(out.commands),
                                      k.to_internal(out.commands + out.correction))  # fmt: skip
     np.testing.assert_allclose(out.residual, want, rtol=0, atol=1e-12)
+
+
+def test_batched_command_sums_are_the_whole_array_sums() -> None:
+    """`_chunked_twist` with added arrays (the correction, an imposed one, one row broadcast)
+    gives the twist of the summed commands exactly, across batch boundaries."""
+    from solver.compensation import CHUNK, _chunked_twist
+
+    m = machine_from_dict(demo_dict())
+    k = Kinematics(m)
+    rng = np.random.default_rng(5)
+    n_pts = CHUNK + 1234
+    q0 = k.to_internal(random_commands(rng, m, n_pts))
+    delta = rng.normal(0.0, 1e-3, q0.shape)
+    imposed = np.where(rng.random(q0.shape) < 0.1, rng.normal(0.0, 1e-3, q0.shape), 0.0)
+    row = rng.normal(0.0, 1e-3, (1, q0.shape[1]))
+    for plus in ((delta,), (delta, imposed), (delta, row)):
+        total = q0.copy()
+        for p in plus:
+            total = total + p
+        got, got_out = _chunked_twist(k, q0, q0, *plus)
+        want, want_out = _chunked_twist(k, q0, total)
+        assert np.array_equal(got, want) and np.array_equal(got_out, want_out)
+    assert not np.array_equal(_chunked_twist(k, q0, q0, delta)[0], _chunked_twist(k, q0, q0)[0])
