@@ -22,8 +22,10 @@ what decides, errors included.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 import pickle
+import queue
 import select
 import struct
 import subprocess
@@ -48,6 +50,10 @@ REMOTE_MIN_POINTS = 5000
 # Windows per message: big enough that the pipe's round trips do not count, small enough that
 # the caller and the worker finish together (a face pass is ~25 ms, a small window ~3 ms).
 BATCH_POINTS = 2000
+# Messages in flight per worker: the next batch waits in the worker's input while it solves
+# one, so it never idles while the caller builds, pickles and sends (one at a time left the
+# worker idle ~16 % of a 10^6-line program's first repair round).
+PIPELINE = 2
 
 
 def default_processes() -> int:
@@ -154,12 +160,34 @@ class Worker:
 
     def call(self, tasks: Sequence[_Task]) -> list[PointsResult | None]:
         """Solve tasks in the worker; raises on any failure (the worker is then closed)."""
-        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.send(tasks)
+        return self.receive()
+
+    def send(self, tasks: Sequence[_Task]) -> None:
+        """Send a message of tasks (answered in order by `receive`); on any failure the worker
+        is killed (not closed: another thread may be reading its answers) and this raises."""
+        assert self.proc.stdin is not None
         try:
             payload = pickle.dumps(list(tasks), protocol=pickle.HIGHEST_PROTOCOL)
             self.proc.stdin.write(_LEN.pack(len(payload)))
             self.proc.stdin.write(payload)
             self.proc.stdin.flush()
+        except BaseException:
+            self.kill()
+            raise
+
+    def kill(self) -> None:
+        """Mark the worker broken and end its process (its pipes stay open until `close`)."""
+        self.broken = True
+        self.ready = False
+        with contextlib.suppress(OSError):
+            self.proc.kill()
+
+    def receive(self) -> list[PointsResult | None]:
+        """The answer to the oldest message sent; raises on any failure (the worker is then
+        closed)."""
+        assert self.proc.stdout is not None
+        try:
             head = self.proc.stdout.read(_LEN.size)
             if len(head) != _LEN.size:
                 raise EOFError("the worker closed its output")
@@ -169,9 +197,11 @@ class Worker:
                 raise EOFError("the worker's answer was cut")
             status, results, peak = pickle.loads(body)
         except BaseException:
+            self.kill()  # first: a sender blocked on its input then gets a broken pipe
             self.close()
             raise
         if status != "ok":
+            self.kill()
             self.close()
             raise RuntimeError(f"the worker failed: {results}")
         self.peak_rss_kb = max(self.peak_rss_kb, int(peak))
@@ -303,25 +333,68 @@ def map_windows(
                 nxt[0] = len(order)
 
         def ship(w: Worker) -> None:
+            """Feed worker w: a sender thread takes, builds and sends up to PIPELINE batches
+            ahead; this thread reads the answers in order. A batch the worker did not answer
+            (it died, it raised, it was not sent) is solved here instead."""
+            sent: queue.SimpleQueue[tuple[list[int], list[_Task], bool] | None] = (
+                queue.SimpleQueue()
+            )
+            slots = threading.Semaphore(PIPELINE)
+
+            def sender() -> None:
+                try:
+                    while True:
+                        slots.acquire()
+                        batch = take(BATCH_POINTS)
+                        if not batch:
+                            return
+                        tasks = [_Task(*local_window(data, delta, *windows[i]), backend)
+                                 for i in batch]  # fmt: skip
+                        ok = False
+                        if not w.broken:
+                            try:
+                                w.send(tasks)
+                                ok = True
+                            except Exception:  # killed: its batches are solved here
+                                pass
+                        sent.put((batch, tasks, ok))
+                except BaseException as exc:  # raised by the caller once every thread is done
+                    errors.append(exc)
+                    stop_queue()
+                finally:
+                    sent.put(None)
+
+            feeder = threading.Thread(target=sender, daemon=True)
+            feeder.start()
             try:
-                while True:
-                    batch = take(BATCH_POINTS)
-                    if not batch:
-                        return
-                    tasks = [_Task(*local_window(data, delta, *windows[i]), backend)
-                             for i in batch]  # fmt: skip
-                    if not w.broken:
+                while (item := sent.get()) is not None:
+                    batch, tasks, ok = item
+                    answer = None
+                    if ok and not w.broken:
                         try:
-                            for i, r in zip(batch, w.call(tasks), strict=True):
-                                results[i] = r
-                            continue
+                            got = w.receive()
+                            if len(got) == len(batch):
+                                answer = got
+                            else:
+                                w.kill()
                         except Exception:  # the worker is closed; this thread goes on alone
                             pass
-                    for i, r in zip(batch, solve_tasks(tasks), strict=True):
+                    if answer is None:
+                        answer = solve_tasks(tasks)
+                    for i, r in zip(batch, answer, strict=True):
                         results[i] = r
+                    slots.release()
             except BaseException as exc:  # raised by the caller once every thread is done
                 errors.append(exc)
                 stop_queue()
+                w.kill()  # a sender blocked on the worker's input gets a broken pipe
+                for _ in range(PIPELINE):
+                    slots.release()
+                while sent.get() is not None:  # until the sender is done
+                    slots.release()
+            feeder.join()
+            if w.broken:
+                w.close()
 
         helpers = [threading.Thread(target=ship, args=(w,), daemon=True) for w in workers]
         for t in helpers:

@@ -6,6 +6,7 @@ import io
 import pickle
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -131,13 +132,13 @@ def test_the_whole_program_is_the_same_with_workers(
     monkeypatch.setattr(remote, "REMOTE_MIN_POINTS", 0)
     monkeypatch.setattr(remote, "BATCH_POINTS", 300)  # several messages per round
     calls: dict[int, int] = {}
-    real = remote.Worker.call
+    real = remote.Worker.send
 
-    def counted(self: remote.Worker, tasks: Any) -> Any:
+    def counted(self: remote.Worker, tasks: Any) -> None:
         calls[id(self)] = calls.get(id(self), 0) + len(tasks)
-        return real(self, tasks)
+        real(self, tasks)
 
-    monkeypatch.setattr(remote.Worker, "call", counted)
+    monkeypatch.setattr(remote.Worker, "send", counted)
     try:
         with_workers = _compensated(machine)
     finally:
@@ -168,14 +169,15 @@ def test_an_error_after_a_worker_failure_reaches_the_caller(
     monkeypatch.setattr(remote, "REMOTE_MIN_POINTS", 0)
     data, delta, backend, windows = max(rounds, key=lambda r: len(r[3]))
 
-    def fails(self: remote.Worker, tasks: Any) -> Any:
+    def fails(self: remote.Worker) -> Any:
+        self.kill()
         self.close()
         raise RuntimeError("garbled answer")
 
     def solver_fails(tasks: Any) -> Any:
         raise SolverError("backend failed")
 
-    monkeypatch.setattr(remote.Worker, "call", fails)
+    monkeypatch.setattr(remote.Worker, "receive", fails)
     monkeypatch.setattr(remote, "solve_tasks", solver_fails)
     with pytest.raises(SolverError, match="backend failed"):
         remote.map_windows(windows, 2, data, delta, backend, driver._map_windows)
@@ -290,3 +292,76 @@ def test_concurrent_programs_share_one_worker_safely(
         remote.stop()
     assert outs == [alone, alone]
     assert len(shared) >= 4 and not remote._BUSY  # both programs' rounds ran, all released
+
+
+def _largest_round(rounds: list[Any]) -> tuple[Any, np.ndarray, str, list[tuple[int, int]]]:
+    return max(rounds, key=lambda r: len(r[3]))
+
+
+def test_batches_are_pipelined_to_the_worker(
+    rounds: list[Any], one_worker: remote.Worker, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The next batch is sent before the answer to the one before is read (the worker never
+    waits for the caller to build one), answers are read in order, and the round's results are
+    the caller's."""
+    monkeypatch.setattr(remote, "REMOTE_MIN_POINTS", 0)
+    monkeypatch.setattr(remote, "BATCH_POINTS", 50)  # many messages
+    data, delta, backend, windows = _largest_round(rounds)
+    expected = [driver._solve_window(data, delta, backend, a, b) for a, b in windows]
+    events: list[str] = []
+    send, receive = remote.Worker.send, remote.Worker.receive
+    second_sent = threading.Event()
+    waited: list[bool] = []
+
+    def sending(self: remote.Worker, tasks: Any) -> None:
+        events.append("send")
+        send(self, tasks)
+        if events.count("send") == 2:
+            second_sent.set()
+
+    def receiving(self: remote.Worker) -> Any:
+        if not waited:  # the first answer is read only once the next batch is on its way
+            waited.append(second_sent.wait(timeout=30))
+        events.append("receive")
+        return receive(self)
+
+    monkeypatch.setattr(remote.Worker, "send", sending)
+    monkeypatch.setattr(remote.Worker, "receive", receiving)
+    got = remote.map_windows(windows, 2, data, delta, backend, driver._map_windows)
+    assert all(_same(x, y) for x, y in zip(got, expected, strict=True))
+    assert events.count("send") == events.count("receive") >= 2
+    assert waited == [True] and events[:2] == ["send", "send"]  # two in flight
+    in_flight = np.cumsum([1 if e == "send" else -1 for e in events])
+    assert in_flight.min() >= 0 and in_flight.max() <= remote.PIPELINE
+    assert not one_worker.broken
+
+
+@pytest.mark.parametrize("failure", ["dies", "short answer"])
+def test_a_worker_failing_with_batches_in_flight_leaves_them_to_the_caller(
+    rounds: list[Any], one_worker: remote.Worker, monkeypatch: pytest.MonkeyPatch, failure: str
+) -> None:
+    """After its first answer the worker dies (or answers a batch with too few results): the
+    batch being answered and the one already sent are solved by the caller, and every result
+    is the same as without a worker."""
+    monkeypatch.setattr(remote, "REMOTE_MIN_POINTS", 0)
+    monkeypatch.setattr(remote, "BATCH_POINTS", 50)
+    data, delta, backend, windows = _largest_round(rounds)
+    expected = [driver._solve_window(data, delta, backend, a, b) for a, b in windows]
+    receive = remote.Worker.receive
+    answers = [0]
+
+    def flaky(self: remote.Worker) -> Any:
+        answers[0] += 1
+        if answers[0] == 2:
+            if failure == "dies":
+                self.proc.kill()
+                self.proc.wait()
+            else:
+                return receive(self)[:-1]
+        return receive(self)
+
+    monkeypatch.setattr(remote.Worker, "receive", flaky)
+    got = remote.map_windows(windows, 2, data, delta, backend, driver._map_windows)
+    assert all(_same(x, y) for x, y in zip(got, expected, strict=True))
+    assert answers[0] == 2  # no answer read from a broken worker
+    assert one_worker.broken and not remote._BUSY
