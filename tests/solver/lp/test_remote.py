@@ -298,6 +298,14 @@ def _largest_round(rounds: list[Any]) -> tuple[Any, np.ndarray, str, list[tuple[
     return max(rounds, key=lambda r: len(r[3]))
 
 
+def _late_caller(fn: Any, items: Any, threads: int) -> list[Any]:
+    """The caller's own share, begun half a second late: the worker's sender takes its first
+    batches first, whatever the timing (else the caller may take all of a small round)."""
+    time.sleep(0.5)
+    out: list[Any] = driver._map_windows(fn, items, threads)
+    return out
+
+
 def test_batches_are_pipelined_to_the_worker(
     rounds: list[Any], one_worker: remote.Worker, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -327,7 +335,7 @@ def test_batches_are_pipelined_to_the_worker(
 
     monkeypatch.setattr(remote.Worker, "send", sending)
     monkeypatch.setattr(remote.Worker, "receive", receiving)
-    got = remote.map_windows(windows, 2, data, delta, backend, driver._map_windows)
+    got = remote.map_windows(windows, 2, data, delta, backend, _late_caller)
     assert all(_same(x, y) for x, y in zip(got, expected, strict=True))
     assert events.count("send") == events.count("receive") >= 2
     assert waited == [True] and events[:2] == ["send", "send"]  # two in flight
@@ -361,7 +369,7 @@ def test_a_worker_failing_with_batches_in_flight_leaves_them_to_the_caller(
         return receive(self)
 
     monkeypatch.setattr(remote.Worker, "receive", flaky)
-    got = remote.map_windows(windows, 2, data, delta, backend, driver._map_windows)
+    got = remote.map_windows(windows, 2, data, delta, backend, _late_caller)
     assert all(_same(x, y) for x, y in zip(got, expected, strict=True))
     assert answers[0] == 2  # no answer read from a broken worker
     assert one_worker.broken and not remote._BUSY
