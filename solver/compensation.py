@@ -449,6 +449,7 @@ def compensate_points(
             sol = lp.solve(
                 problem, backend=settings.backend, sigma_floor=1.0 / settings.ratio_threshold,
                 keep=keep, factor=factor, rules=rules,
+                keep_status=None if keep is None else status,
             )  # fmt: skip
             new_delta = (sol.delta if hold_steps is None
                          else _snap_holds(sol.delta, hold_steps, in_place=True))  # fmt: skip

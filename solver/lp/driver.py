@@ -147,6 +147,7 @@ def solve(
     threads: int | None = None,
     factor: Factorization | None = None,
     rules: direction.StepRules | None = None,
+    keep_status: np.ndarray | None = None,
 ) -> LPSolution:
     """Solve the compensation LP of a whole toolpath; see the package docstring.
 
@@ -156,10 +157,14 @@ def solve(
     half-width W of a repair window (points). keep: (N, n) start values, NaN rows to solve:
     finite rows are taken as they are (no per-point solve, no bound block) and only moved if
     the direction repair has to; they must lie within the bounds (the outer iteration passes
-    the points its previous step already settled). threads: windows solved side by side
-    (default `default_threads()`); the result does not depend on it. factor: the fast path's
-    `factorize` of this problem's A, row_scale and weights with these rank_tol and sigma_floor,
-    to reuse over solves that change only b (checked for shape and settings, not recomputed).
+    the points its previous step already settled). keep_status: (N,) statuses, with keep: the
+    status returned for a kept point the repair leaves as it is (the one its settling step
+    found); the per-point optimum, which only that status needs, is then not computed for them
+    (without it, every kept point of less than certified full rank is solved again). threads:
+    windows solved side by side (default `default_threads()`); the result does not depend on it.
+    factor: the fast path's `factorize` of this problem's A, row_scale and weights with these
+    rank_tol and sigma_floor, to reuse over solves that change only b (checked for shape and
+    settings, not recomputed).
     rules: the problem's `direction.step_rules` (of its nominal, idle_policy,
     direction_constraints, hold_steps and free_steps), to reuse over solves of the same path.
     Raises OptionsError on bad input, SolverError if a backend fails.
@@ -193,6 +198,14 @@ def solve(
     elif rules.sign.shape != (max(N - 1, 0), n):
         raise OptionsError(f"rules must be of {N} points and {n} axes")
     kept = np.zeros(N, dtype=bool)
+    if keep_status is not None:
+        if keep is None:
+            raise OptionsError("keep_status needs keep")
+        keep_status = np.asarray(keep_status)
+        if keep_status.shape != (N,) or not np.isin(
+            keep_status, (STATUS_COMPENSATED, STATUS_SINGULAR, STATUS_CONSTRAINED)
+        ).all():
+            raise OptionsError(f"keep_status must be ({N},) statuses")
     if keep is not None:
         keep = np.asarray(keep, dtype=float)
         if keep.shape != (N, n):
@@ -208,12 +221,16 @@ def solve(
     # points meet their rows exactly, the others are solved.
     certified = np.ones(N, dtype=bool)
     certified[factor.special] = False
-    fast = solve_factored(factor, p.b, ~(kept & certified), lazy_rhs=True)
+    # kept points whose status is given need no per-point optimum unless the repair moves them
+    given = kept if keep_status is not None else np.zeros(N, dtype=bool)
+    fast = solve_factored(factor, p.b, ~(kept & (certified | given)), lazy_rhs=True)
     delta = fast.delta
     # the unconstrained minimal residual of the uncertified points (certified ones have a
     # closed form, `free_residual`), for telling singular from constrained at the end
     sp = factor.special
-    res_free_sp = _residual_at(p.A, p.b, delta, sp)
+    res_free_sp = np.full((sp.size, p.b.shape[1]), np.nan)
+    sp_solved = ~given[sp]
+    res_free_sp[sp_solved] = _residual_at(p.A, p.b, delta, sp[sp_solved])
     if keep is not None:
         delta[kept] = keep[kept]
     release_free_memory(N)  # the fast path's temporaries
@@ -254,6 +271,18 @@ def solve(
         touch[1:] |= act
         held = repaired & touch
 
+    unmoved = np.zeros(N, dtype=bool)
+    if keep_status is not None:
+        assert keep is not None
+        unmoved = kept & np.all(delta == keep, axis=1)
+        redo = sp[given[sp] & ~unmoved[sp]]  # moved by the repair: their optimum after all
+        if redo.size:
+            want = np.zeros(N, dtype=bool)
+            want[redo] = True
+            again = solve_factored(factor, p.b, want, lazy_rhs=True).delta
+            res_free_sp[np.searchsorted(sp, redo)] = _residual_at(p.A, p.b, again, redo)
+            del again
+
     residual = np.empty(p.b.shape)
     ok = np.empty(N, dtype=bool)
 
@@ -269,6 +298,8 @@ def solve(
     status = np.where(
         ok, STATUS_COMPENSATED, np.where(singular, STATUS_SINGULAR, STATUS_CONSTRAINED)
     )
+    if keep_status is not None:
+        status[unmoved] = keep_status[unmoved]
     at_bound = _at_bound(delta, p.lower, p.upper, general)
     return LPSolution(
         delta=delta,

@@ -364,3 +364,56 @@ def test_free_steps_of_the_wrong_shape_are_an_options_error() -> None:
         solve(replace(p, free_steps=np.zeros((20, 5), dtype=bool)))
     with pytest.raises(OptionsError, match="free_steps"):
         solve(replace(p, free_steps=np.zeros((19, 5))))
+
+
+def test_given_statuses_of_kept_points_skip_their_per_point_optimum(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """With keep_status, a kept point that the repair leaves alone gets its given status and
+    no per-point optimum; everything else (corrections, the statuses of the other points, of a
+    kept point the repair moves) is what the solve without it gives."""
+    from dataclasses import replace
+
+    from solver.lp import driver
+    from solver.lp.fastpath import factorize
+    from solver.lp.problem import STATUS_CONSTRAINED, STATUS_SINGULAR
+
+    rng = np.random.default_rng(7)
+    p = reversing_path(rng, 300, bound=0.2, idle_axis=2, idle_span=(0.3, 0.6))
+    A = p.A.copy()
+    A[::3, 1] = 2.0 * A[::3, 0]  # rank-deficient points: not certified, some singular
+    p = replace(p, A=A)
+    fac = factorize(p.A, p.row_scale, p.weights)
+    first = solve(p, factor=fac)
+    assert fac.special.size > 50 and (first.status == STATUS_SINGULAR).any()
+    kept = np.arange(300) >= 150
+    keep = np.where(kept[:, None], first.delta, np.nan)
+    # a kept rank-deficient point whose value breaks a rule with its neighbour: moved
+    moving = np.flatnonzero(np.abs(np.diff(p.nominal[:, 0])) > 1e-3) + 1
+    k = int(moving[(moving > 160) & (moving % 3 == 0)][0])
+    keep[k, 0] = np.clip(first.delta[k - 1, 0] - 2 * (p.nominal[k, 0] - p.nominal[k - 1, 0]),
+                         p.lower[k, 0], p.upper[k, 0])  # fmt: skip
+    marker = np.full(300, STATUS_CONSTRAINED, dtype=np.int8)  # not what they are: visible
+    plain = solve(p, keep=keep, factor=fac)
+    wanted: list[np.ndarray] = []
+    real = driver.solve_factored
+
+    def spy(factor: object, b: np.ndarray, points: np.ndarray | None = None,
+            lazy_rhs: bool = False) -> object:
+        wanted.append(np.ones(len(b), dtype=bool) if points is None else points.copy())
+        return real(factor, b, points, lazy_rhs=lazy_rhs)
+
+    monkeypatch.setattr(driver, "solve_factored", spy)
+    given = solve(p, keep=keep, factor=fac, keep_status=marker)
+    np.testing.assert_array_equal(given.delta, plain.delta)
+    unmoved = kept & np.all(plain.delta == keep, axis=1)
+    assert 100 < unmoved.sum() < kept.sum() and not unmoved[k]
+    assert (given.status[unmoved] == STATUS_CONSTRAINED).all()
+    assert (plain.status[unmoved] != STATUS_CONSTRAINED).any()
+    np.testing.assert_array_equal(given.status[~unmoved], plain.status[~unmoved])
+    assert not (wanted[0] & kept).any()  # no per-point optimum for a kept point first
+    assert any(w[k] for w in wanted[1:])  # the moved one's, after the repair
+    with pytest.raises(OptionsError):
+        solve(p, keep_status=marker)  # without keep
+    with pytest.raises(OptionsError):
+        solve(p, keep=keep, keep_status=np.full(300, 7, dtype=np.int8))
