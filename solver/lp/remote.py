@@ -50,6 +50,11 @@ REMOTE_MIN_POINTS = 5000
 # Windows per message: big enough that the pipe's round trips do not count, small enough that
 # the caller and the worker finish together (a face pass is ~25 ms, a small window ~3 ms).
 BATCH_POINTS = 2000
+# ... and at most this many windows, or a sixth of the round's windows still queued: the queue
+# runs largest first, so its end is small windows (~2 ms each, 5x a face pass's time per point),
+# and 2,000 points of them, twice in flight, kept the caller waiting ~0.3 s for the worker at
+# the end of a 10^6-line program's first round.
+BATCH_WINDOWS = 48
 # Messages in flight per worker: the next batch waits in the worker's input while it solves
 # one, so it never idles while the caller builds, pickles and sends (one at a time left the
 # worker idle ~16 % of a 10^6-line program's first repair round).
@@ -314,12 +319,14 @@ def map_windows(
         lock = threading.Lock()
         nxt = [0]
 
-        def take(points: int) -> list[int]:
-            """The next windows of the queue, up to `points` points (at least one)."""
+        def take(points: int, most: int | None = None) -> list[int]:
+            """The next windows of the queue, up to `points` points and, with `most`, up to
+            that many windows or a sixth of those left (at least one)."""
             with lock:
                 got: list[int] = []
                 size = 0
-                while nxt[0] < len(order) and (not got or size < points):
+                cap = len(order) if most is None else min(most, (len(order) - nxt[0]) // 6)
+                while nxt[0] < len(order) and (not got or (size < points and len(got) < cap)):
                     i = order[nxt[0]]
                     got.append(i)
                     size += windows[i][1] - windows[i][0]
@@ -345,7 +352,7 @@ def map_windows(
                 try:
                     while True:
                         slots.acquire()
-                        batch = take(BATCH_POINTS)
+                        batch = take(BATCH_POINTS, BATCH_WINDOWS)
                         if not batch:
                             return
                         tasks = [_Task(*local_window(data, delta, *windows[i]), backend)

@@ -373,3 +373,29 @@ def test_a_worker_failing_with_batches_in_flight_leaves_them_to_the_caller(
     assert all(_same(x, y) for x, y in zip(got, expected, strict=True))
     assert answers[0] == 2  # no answer read from a broken worker
     assert one_worker.broken and not remote._BUSY
+
+
+def test_messages_shrink_towards_the_end_of_a_round(
+    rounds: list[Any], one_worker: remote.Worker, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A message holds at most BATCH_WINDOWS windows and at most a sixth of those still queued
+    (so that the caller and the worker finish together), whatever BATCH_POINTS allows."""
+    monkeypatch.setattr(remote, "REMOTE_MIN_POINTS", 0)
+    monkeypatch.setattr(remote, "BATCH_POINTS", 10**9)
+    monkeypatch.setattr(remote, "BATCH_WINDOWS", 8)
+    data, delta, backend, _ = _largest_round(rounds)
+    N = delta.shape[0]
+    windows = [(a, a + 10) for a in range(20, N - 20, 60)]  # many small ones, apart
+    assert len(windows) >= 30
+    expected = [driver._solve_window(data, delta, backend, a, b) for a, b in windows]
+    sizes: list[int] = []
+    send = remote.Worker.send
+
+    def sending(self: remote.Worker, tasks: Any) -> None:
+        sizes.append(len(tasks))
+        send(self, tasks)
+
+    monkeypatch.setattr(remote.Worker, "send", sending)
+    got = remote.map_windows(windows, 2, data, delta, backend, _late_caller)
+    assert all(_same(x, y) for x, y in zip(got, expected, strict=True))
+    assert max(sizes) == 8 and min(sizes) == 1 and sizes[-1] == 1
