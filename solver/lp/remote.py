@@ -8,7 +8,9 @@ repair round of a 10^6-line program went from 8.4-9.5 s to 5.0-6.6 s (docs/perfo
 Each window travels with its own data (`local_window`): its points' rows, targets, ranks and
 bounds, the rules of the steps that touch it and its two frozen neighbours. That is the same
 problem, solved by the same `driver._solve_window`, so a result does not depend on where it was
-solved (tested bit for bit).
+solved (tested bit for bit). A sender thread keeps PIPELINE messages in flight, so the worker
+never waits while the caller builds and sends the next one, and messages shrink towards the end
+of a round, so that the caller and the worker finish together.
 
 The worker is a fresh interpreter (`python -m solver.lp.worker`) talking over its stdin /
 stdout, not a fork: forking a process that has other threads (a server's) can leave a lock that
