@@ -31,6 +31,8 @@ from typing import overload
 
 import numpy as np
 
+from solver.threads import default_threads, thread_map
+
 # Byte classes.
 C_BAD = 0
 C_BLANK = 1
@@ -57,6 +59,7 @@ O_BAD = 1
 O_CHECK = 2  #: an axis after an axis not before it in canonical order: look for repeats
 
 _CHUNK = 1 << 18  #: bytes per numpy pass (cache-sized arrays)
+SPLIT_LINES = 100_000  #: texts of this many lines are scanned in two halves side by side
 
 #: bytes.translate table keeping number characters and blanking everything else (np.fromstring)
 NUMBERS_ONLY = bytes(b if chr(b) in "0123456789.+-" else 32 for b in range(256))
@@ -188,7 +191,17 @@ class TextScan:
         # (counted as what is left when every other byte is deleted)
         others = bytes(np.flatnonzero(~is_tok).astype(np.uint8))
         raw = self.raw
-        n_tok = sum(len(raw[i:i + block].translate(None, others)) for i in range(0, n, block))
+        # two halves from a line start (the compiled scan's state is the same at every line
+        # start), scanned side by side below
+        half = lines // 2 if lines >= SPLIT_LINES and default_threads() >= 2 else 0
+        cut = int(starts[half])
+
+        def tokens(a: int, z: int) -> int:
+            return sum(len(raw[i:min(i + block, z)].translate(None, others))
+                       for i in range(a, z, block))
+
+        first_tok = tokens(0, cut)
+        n_tok = first_tok + tokens(cut, n)
         n_tok += (1 if lines and not ends_nl else 0) + 1
         self.tok_pos = np.empty(n_tok, dtype=np.int32 if n < 2**31 - 1 else np.int64)
         self.tok_code = np.empty(n_tok, dtype=np.uint8)
@@ -198,8 +211,21 @@ class TextScan:
         if _text is not None and compiled:
             # one pass over the bytes with the GIL released; the numpy passes below are its
             # reference (tests/solver/gcode/test_scan_kernel.py)
-            at = _text.scan(raw, self._cls_bytes, _PAIR_BYTES, _ORDER_BYTES, _CODES, starts,
-                            simple.view(np.uint8), self.tok_pos[:-1], self.tok_code[:-1])
+            parts = [(0, half, 0, first_tok), (half, lines, first_tok, n_tok - 1)]
+            if half == 0:
+                parts = [(0, lines, 0, n_tok - 1)]
+
+            def one(part: tuple[int, int, int, int]) -> int:
+                l0, l1, t0, t1 = part
+                assert _text is not None
+                return int(_text.scan(raw, self._cls_bytes, _PAIR_BYTES, _ORDER_BYTES, _CODES,
+                                      starts[l0:l1 + 1], simple[l0:l1].view(np.uint8),
+                                      self.tok_pos[t0:t1], self.tok_code[t0:t1]))
+
+            counts = thread_map(one, parts)
+            if [c for c in counts] != [t1 - t0 for _, _, t0, t1 in parts]:
+                raise AssertionError(f"token counts {counts}")  # pragma: no cover
+            at = n_tok - 1
             la = lines
         while la < lines:
             a = int(starts[la])

@@ -103,3 +103,35 @@ def test_every_word_shape_scans_the_same() -> None:
         for text in (line + "\n", line):
             _same_scan(text, AXIS_SETS[0])
     _same_scan("\n".join(lines) + "\n", AXIS_SETS[0])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(lines, min_size=1, max_size=12), st.sampled_from(["\n", "\r\n"]), st.booleans(),
+       st.sampled_from(AXIS_SETS), st.integers(1, 13))  # fmt: skip
+def test_a_text_scanned_in_two_halves_scans_as_one(
+    body: list[str], eol: str, last_eol: bool, axes: tuple[str, ...], split: int
+) -> None:
+    """The compiled scan of a long text runs in two halves from a line start, side by side: the
+    same simple lines, tokens and offsets as one pass and as the numpy passes (a last line
+    without an ending, CRLF, any split point)."""
+    text = eol.join(body) + (eol if last_eol else "")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(scan, "SPLIT_LINES", split)
+        halves = TextScan(text, axes, compiled=True)
+    one = TextScan(text, axes, compiled=True)
+    numpy_scan = TextScan(text, axes, compiled=False)
+    for other in (one, numpy_scan):
+        assert np.array_equal(halves.simple, other.simple)
+        assert np.array_equal(halves.tok_pos, other.tok_pos)
+        assert np.array_equal(halves.tok_code, other.tok_code)
+        assert np.array_equal(halves.starts, other.starts)
+
+
+def test_the_bench_program_scans_the_same_in_halves(monkeypatch: pytest.MonkeyPatch) -> None:
+    text = program_text(20_000)
+    one = TextScan(text, AXIS_SETS[0])
+    monkeypatch.setattr(scan, "SPLIT_LINES", 1000)
+    halves = TextScan(text, AXIS_SETS[0])
+    assert np.array_equal(one.simple, halves.simple) and one.simple.sum() > 10_000
+    assert np.array_equal(one.tok_pos, halves.tok_pos)
+    assert np.array_equal(one.tok_code, halves.tok_code)
