@@ -97,6 +97,48 @@ static int get_vector(PyObject *obj, buf_t *b, const char *name, const char *fmt
     return 0;
 }
 
+/* region (length bytes) with bytes p[j]..q[j] replaced by the number units[j] * 10**-res[j] in
+ * the style flags[j] (after letters[j], an inserted word's letter, where nonzero), for the e
+ * edits; `name` names the caller in its errors. A new bytes object, or NULL with an exception:
+ * the edits must be sorted (p[j] >= q[j-1], p[j] <= q[j] <= length), the numbers in range. */
+static PyObject *emit_edits(const char *name, const uint8_t *region, Py_ssize_t length,
+                            const int64_t *p, const int64_t *q, const int64_t *units,
+                            const int64_t *res, const uint8_t *flags, const uint8_t *letters,
+                            Py_ssize_t e)
+{
+    Py_ssize_t prev = 0;
+    for (Py_ssize_t j = 0; j < e; j++) {
+        if (p[j] < prev || q[j] < p[j] || q[j] > length) {
+            PyErr_Format(PyExc_ValueError, "%s %zd: bytes %lld..%lld are not sorted in 0..%zd",
+                         name, j, (long long)p[j], (long long)q[j], length);
+            return NULL;
+        }
+        if (res[j] < 1 || res[j] > MAX_DECIMALS || units[j] <= -1000000000000000000LL ||
+            units[j] >= 1000000000000000000LL) {
+            PyErr_Format(PyExc_ValueError, "%s %zd: number out of range", name, j);
+            return NULL;
+        }
+        prev = q[j];
+    }
+    PyObject *out = PyBytes_FromStringAndSize(NULL, length + e * MAX_TEXT);
+    if (!out) return NULL;
+    char *dst = PyBytes_AS_STRING(out);
+    Py_ssize_t at = 0;
+    Py_BEGIN_ALLOW_THREADS
+    prev = 0;
+    for (Py_ssize_t j = 0; j < e; j++) {
+        memcpy(dst + at, region + prev, (size_t)(p[j] - prev));
+        at += p[j] - prev;
+        at += format_one(dst + at, units[j], res[j], flags[j], letters[j]);
+        prev = q[j];
+    }
+    memcpy(dst + at, region + prev, (size_t)(length - prev));
+    at += length - prev;
+    Py_END_ALLOW_THREADS
+    if (_PyBytes_Resize(&out, at) < 0) return NULL;
+    return out;
+}
+
 static PyObject *splice(PyObject *self, PyObject *args)
 {
     PyObject *objs[7];
@@ -121,36 +163,7 @@ static PyObject *splice(PyObject *self, PyObject *args)
     const int64_t *p = b[1].view.buf, *q = b[2].view.buf, *units = b[3].view.buf,
                   *res = b[4].view.buf;
     const uint8_t *flags = b[5].view.buf, *letters = b[6].view.buf;
-    Py_ssize_t prev = 0;
-    for (Py_ssize_t j = 0; j < e; j++) {
-        if (p[j] < prev || q[j] < p[j] || q[j] > length) {
-            PyErr_Format(PyExc_ValueError, "splice %zd: bytes %lld..%lld are not sorted in 0..%zd",
-                         j, (long long)p[j], (long long)q[j], length);
-            goto done;
-        }
-        if (res[j] < 1 || res[j] > MAX_DECIMALS || units[j] <= -1000000000000000000LL ||
-            units[j] >= 1000000000000000000LL) {
-            PyErr_Format(PyExc_ValueError, "splice %zd: number out of range", j);
-            goto done;
-        }
-        prev = q[j];
-    }
-    out = PyBytes_FromStringAndSize(NULL, length + e * MAX_TEXT);
-    if (!out) goto done;
-    char *dst = PyBytes_AS_STRING(out);
-    Py_ssize_t at = 0;
-    Py_BEGIN_ALLOW_THREADS
-    prev = 0;
-    for (Py_ssize_t j = 0; j < e; j++) {
-        memcpy(dst + at, region + prev, (size_t)(p[j] - prev));
-        at += p[j] - prev;
-        at += format_one(dst + at, units[j], res[j], flags[j], letters[j]);
-        prev = q[j];
-    }
-    memcpy(dst + at, region + prev, (size_t)(length - prev));
-    at += length - prev;
-    Py_END_ALLOW_THREADS
-    if (_PyBytes_Resize(&out, at) < 0) out = NULL;
+    out = emit_edits("splice", region, length, p, q, units, res, flags, letters, e);
 done:
     for (int i = 0; i < 7; i++)
         if (b[i].held) PyBuffer_Release(&b[i].view);
@@ -1083,15 +1096,15 @@ static PyObject *chunk_text(PyObject *self, PyObject *args)
             uint8_t first = buf[ns[t]];
             int sign = first == '+' || first == '-';
             int lead = first == '.' || (sign && ns[t] + 1 < nbuf && buf[ns[t] + 1] == '.');
-            p[e] = ns[t];
-            q[e] = ne[t];
+            p[e] = ns[t] - a;
+            q[e] = ne[t] - a;
             u[e] = units[rl * n + c];
             rr[e] = res[c];
             fl[e] = (uint8_t)((first == '+') | (lead << 1));
             le[e] = 0;
             e++;
         }
-        Py_ssize_t last = j1 - 1, at = ne[last], l = lp[last];
+        Py_ssize_t last = j1 - 1, at = ne[last] - a, l = lp[last];
         int blank = l == start[rl] || (l > 0 && (buf[l - 1] == ' ' || buf[l - 1] == '\t')) ||
                     (l == 0 && (buf[0] == ' ' || buf[0] == '\t'));
         for (Py_ssize_t c = 0; c < n; c++) {
@@ -1116,36 +1129,7 @@ static PyObject *chunk_text(PyObject *self, PyObject *args)
         Py_INCREF(result);
         goto done;
     }
-    Py_ssize_t prev = a;
-    for (Py_ssize_t j = 0; j < e; j++) {
-        if (p[j] < prev || q[j] < p[j] || q[j] > z) {
-            PyErr_Format(PyExc_ValueError, "chunk_text %zd: bytes %lld..%lld are not sorted",
-                         j, (long long)p[j], (long long)q[j]);
-            goto done;
-        }
-        if (rr[j] < 1 || rr[j] > MAX_DECIMALS || u[j] <= -1000000000000000000LL ||
-            u[j] >= 1000000000000000000LL) {
-            PyErr_Format(PyExc_ValueError, "chunk_text %zd: number out of range", j);
-            goto done;
-        }
-        prev = q[j];
-    }
-    result = PyBytes_FromStringAndSize(NULL, (z - a) + e * MAX_TEXT);
-    if (!result) goto done;
-    char *dst = PyBytes_AS_STRING(result);
-    Py_ssize_t out_at = 0;
-    Py_BEGIN_ALLOW_THREADS
-    prev = a;
-    for (Py_ssize_t j = 0; j < e; j++) {
-        memcpy(dst + out_at, buf + prev, (size_t)(p[j] - prev));
-        out_at += p[j] - prev;
-        out_at += format_one(dst + out_at, u[j], rr[j], fl[j], le[j]);
-        prev = q[j];
-    }
-    memcpy(dst + out_at, buf + prev, (size_t)(z - prev));
-    out_at += z - prev;
-    Py_END_ALLOW_THREADS
-    if (_PyBytes_Resize(&result, out_at) < 0) result = NULL;
+    result = emit_edits("chunk_text", buf + a, z - a, p, q, u, rr, fl, le, e);
 done:
     PyMem_Free(p);
     PyMem_Free(q);
