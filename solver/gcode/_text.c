@@ -1141,6 +1141,47 @@ done:
     return result;
 }
 
+/* contains_ci(raw, pattern) -> bool: whether raw holds pattern (lower-case ASCII letters and
+ * other bytes) in any mix of ASCII letter cases, as `pattern in raw.lower()` says, without the
+ * lowered copy of raw: memchr finds each candidate first byte (both of its cases). */
+static PyObject *contains_ci(PyObject *self, PyObject *args)
+{
+    Py_buffer raw, pat;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*", &raw, &pat)) return NULL;
+    const uint8_t *s = (const uint8_t *)raw.buf, *t = (const uint8_t *)pat.buf;
+    Py_ssize_t n = raw.len, m = pat.len;
+    int found = m == 0;
+    Py_BEGIN_ALLOW_THREADS
+    for (int pass = 0; pass < 2 && !found && m <= n; pass++) {
+        int first = t[0];
+        if (pass == 1) {
+            if (first < 'a' || first > 'z') break; /* one case only */
+            first -= 32;
+        }
+        const uint8_t *p = s, *end = s + n;
+        while (!found && (p = memchr(p, first, (size_t)(end - p))) != NULL) {
+            if (end - p >= m) {
+                Py_ssize_t j = 1;
+                while (j < m) {
+                    int c = p[j];
+                    if (c >= 'A' && c <= 'Z') c += 32;
+                    if (c != t[j]) break;
+                    j++;
+                }
+                if (j == m) found = 1;
+            } else {
+                break;
+            }
+            p++;
+        }
+    }
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&raw);
+    PyBuffer_Release(&pat);
+    return PyBool_FromLong(found);
+}
+
 static PyMethodDef splice_methods[] = {
     {"parse_numbers", parse_numbers, METH_VARARGS,
      "parse_numbers(region, out) -> count (-1 not plain numbers, -2 beyond the exact path, "
@@ -1163,6 +1204,8 @@ static PyMethodDef splice_methods[] = {
     {"chunk_text", chunk_text, METH_VARARGS,
      "chunk_text(buf, a, z, r0, lp, ns, ne, row, col, lower, changed, inserted, units, res, "
      "letters, line_start) -> bytes (GIL released for the copy)."},
+    {"contains_ci", contains_ci, METH_VARARGS,
+     "contains_ci(raw, pattern) -> bool: pattern (lower case) in raw.lower() (GIL released)."},
     {"scan", scan, METH_VARARGS,
      "scan(raw, cls, pair, order, codes, starts, simple, tok_pos, tok_code) -> tokens (GIL "
      "released)."},

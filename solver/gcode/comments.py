@@ -16,6 +16,11 @@ import re
 
 from solver.errors import GcodeError
 
+try:  # the compiled text helpers (solver/gcode/_text.c), None in an unbuilt source tree
+    from solver.gcode import _text  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover
+    _text = None
+
 PROVENANCE_TAG = "VECOMP-COMPENSATED"
 
 _PROVENANCE_RE = re.compile(r"[(;][ \t]*VECOMP-COMPENSATED\b", re.I)
@@ -41,7 +46,11 @@ def find_provenance(text: str, ascii_bytes: bytes | None = None) -> int | None:
     text encoded, when it is ASCII and already encoded)."""
     if text.isascii():
         raw = ascii_bytes if ascii_bytes is not None else text.encode("ascii")
-        if b"vecomp-compensated" not in raw.lower():
+        if _text is not None:
+            # the same answer without a lowered copy of the whole text
+            if not _text.contains_ci(raw, b"vecomp-compensated"):
+                return None
+        elif b"vecomp-compensated" not in raw.lower():
             return None  # (ASCII only: re.I also folds some non-ASCII letters to ASCII ones)
     m = _PROVENANCE_RE.search(text)
     if m is None:

@@ -356,3 +356,29 @@ def test_compiled_chunk_text_matches_numpy(seed: int, lines: int) -> None:
             assert runs._chunk_text(scan, i0, 0, a, z, wd, changed, inserted, units, res,
                                     letters) == want
     assert got == want
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.lists(st.sampled_from(["v", "V", "e", "E", "c", "C", "o", "O", "m", "M", "p", "P",
+                                 "-", "n", "N", "s", "S", "a", "A", "t", "T", "d", "D", "_", " ",
+                                 "(", "x", "\xe9", "\n", "vecomp-", "COMPENSATED", "Vecomp-Comp",
+                                 "ensAted", "ensated", "tA"]),
+                max_size=30),
+       st.sampled_from([b"vecomp-compensated", b"v", b"-c", b"ta", b"ab", b""]))  # fmt: skip
+def test_contains_ci_is_in_lowered(pieces: list[str], pattern: bytes) -> None:
+    """`_text.contains_ci(raw, pattern)` says what `pattern in raw.lower()` says (any mix of
+    ASCII cases, a pattern at the very end, overlapping candidates, bytes of no case)."""
+    raw = "".join(pieces).encode("latin-1")
+    assert _splice.contains_ci(raw, pattern) == (pattern in raw.lower())
+
+
+def test_the_provenance_search_finds_any_case(monkeypatch: pytest.MonkeyPatch) -> None:
+    from solver.gcode import comments
+
+    lines = ["G1 X1", "(Vecomp-Compensated version=1)", "G1 X2"]
+    for text, want in (("\n".join(lines), 2), ("G1 X1\n(VECOMP-COMPENSATED)", 2),
+                       ("G1 X1\n(vecomp compensated)\n", None), ("G1 X1\n", None)):
+        assert comments.find_provenance(text) == want
+        with monkeypatch.context() as mp:
+            mp.setattr(comments, "_text", None)  # the bytes.lower() path
+            assert comments.find_provenance(text) == want
