@@ -467,8 +467,8 @@ def compensate_points(
         else:
             # the seed's regular compensation: Gauss-Newton, Jacobian at the current commands
             if iterations > 1:
-                A = R.apply(_chunked_jacobian(k, _commanded(q0, delta, imposed, is_fixed)),
-                            in_place=True)
+                commanded = sum(_added(delta, imposed, is_fixed), q0)
+                A = R.apply(_chunked_jacobian(k, commanded), in_place=True)
                 A *= ~is_fixed[:, None, :]
                 b = np.einsum("nij,nj->ni", A, delta) - residual_f
                 b[quiet] = 0.0
@@ -573,15 +573,6 @@ def _keep_entries(A: Array, rows: Array, cols: Array | None) -> None:
 def _added(delta: Array, imposed: Array, is_fixed: Array) -> tuple[Array, ...]:
     """What the commands add to q0: delta, and imposed where an axis is imposed."""
     return (delta, imposed) if is_fixed.any() else (delta,)
-
-
-def _commanded(q0: Array, delta: Array, imposed: Array, is_fixed: Array) -> Array:
-    """q0 + delta + imposed (N, n), internal units; without the sum of zeros when nothing
-    is imposed (one pass over the arrays instead of two)."""
-    out = q0 + delta
-    if is_fixed.any():
-        out += imposed
-    return out
 
 
 def _beyond(residual: Array, tol: Array) -> Array:
