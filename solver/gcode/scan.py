@@ -211,9 +211,8 @@ class TextScan:
         if _text is not None and compiled:
             # one pass over the bytes with the GIL released; the numpy passes below are its
             # reference (tests/solver/gcode/test_scan_kernel.py)
-            parts = [(0, half, 0, first_tok), (half, lines, first_tok, n_tok - 1)]
-            if half == 0:
-                parts = [(0, lines, 0, n_tok - 1)]
+            parts = ([(0, half, 0, first_tok), (half, lines, first_tok, n_tok - 1)] if half
+                     else [(0, lines, 0, n_tok - 1)])
 
             def one(part: tuple[int, int, int, int]) -> int:
                 l0, l1, t0, t1 = part
@@ -223,7 +222,7 @@ class TextScan:
                                       self.tok_pos[t0:t1], self.tok_code[t0:t1]))
 
             counts = thread_map(one, parts)
-            if [c for c in counts] != [t1 - t0 for _, _, t0, t1 in parts]:
+            if counts != [t1 - t0 for _, _, t0, t1 in parts]:
                 raise AssertionError(f"token counts {counts}")  # pragma: no cover
             at = n_tok - 1
             la = lines
