@@ -31,6 +31,9 @@ MAX_ITERATIONS = 8
 # everywhere (5 of 9,981 points on the 10^4-line bench need the second one)
 PRE_ITERATIONS = 1
 RANK_RCOND = 1e-10
+# Later steps solved on the sub-path they change (`lp.solve_local`), where it applies; the
+# whole path otherwise (the tests compare the two)
+LOCAL_STEPS = True
 
 CAUSE_NONE, CAUSE_SINGULAR, CAUSE_CONSTRAINED, CAUSE_UNKNOWN = 0, 1, 2, 3
 CAUSE_NAMES = {
@@ -208,6 +211,13 @@ class FeatureFrames:
 
         thread_map(one, range(0, self.idx.size, CHUNK))
         return out
+
+    def subset(self, at: Array) -> FeatureFrames:
+        """The frames of the points at (sorted, unique), numbered as in at."""
+        pos = np.searchsorted(self.idx, at)
+        pos_c = np.minimum(pos, max(self.idx.size - 1, 0))
+        hit = (self.idx[pos_c] == at) if self.idx.size else np.zeros(at.size, dtype=bool)
+        return FeatureFrames(np.flatnonzero(hit), self.R[pos_c[hit]])
 
 
 def _frames(
@@ -423,6 +433,7 @@ def compensate_points(
     for iterations in range(1, MAX_ITERATIONS + 1 if n_pts else 1):
         b = _rhs(A, delta, residual_f, relevant)
         b[quiet] = 0.0
+        local: lp.LPSolution | None = None  # a step solved on a sub-path
         if strategy == "optimized":
             problem = lp.CompensationLP(
                 A_lp, b if every else b[:, rows], scale[rows], tol[rows],
@@ -435,22 +446,37 @@ def compensate_points(
             keep = None
             if iterations > 1:
                 kept_rows = _kept(done, general)
-                # in delta's buffer: the step's old correction is not needed again (memory)
-                keep = np.clip(delta, lower, upper, out=delta)
-                keep[~kept_rows] = np.nan
-            # Recomputed after the step (memory: not held while it solves). Keeping them through
-            # the second step, to compute again only the points it moves, saved one twist pass
-            # (~0.15 s at 10^6 points) but raised the peak by 60 MB (the HTTP server's to
-            # 1.52 GB).
-            del residual, residual_f
-            # compensability: a direction that needs over ratio_threshold times its (scaled)
-            # size in weighted correction is flagged singular and left, never forced
-            release_free_memory(n_pts)  # the step before's temporaries, ahead of the solve
-            sol = lp.solve(
-                problem, backend=settings.backend, sigma_floor=1.0 / settings.ratio_threshold,
-                keep=keep, factor=factor, rules=rules,
-                keep_status=None if keep is None else status,
-            )  # fmt: skip
+                if LOCAL_STEPS and factor is not None and rules is not None:
+                    # a new array: delta, the last step's result, then tells which points the
+                    # sub-path's solve moves (their twists alone are computed again)
+                    keep = np.clip(delta, lower, upper)
+                    keep[~kept_rows] = np.nan
+                    local = lp.solve_local(
+                        problem, settings.backend, keep=keep, keep_status=status,
+                        factor=factor, rules=rules, sigma_floor=1.0 / settings.ratio_threshold,
+                    )  # fmt: skip
+                    if local is None:
+                        delta = keep  # the old correction is not needed again (memory)
+                else:
+                    # in delta's buffer: the step's old correction is not needed again (memory)
+                    keep = np.clip(delta, lower, upper, out=delta)
+                    keep[~kept_rows] = np.nan
+            if local is None:
+                # Recomputed after the step (memory: not held while it solves). Keeping them
+                # through a whole-path step, to compute again only the points it moves, saved
+                # one twist pass (~0.15 s at 10^6 points) but raised the peak by 60 MB (the
+                # HTTP server's to 1.52 GB). A sub-path's step holds no path-sized arrays.
+                del residual, residual_f
+                # compensability: a direction that needs over ratio_threshold times its
+                # (scaled) size in weighted correction is flagged singular and left, never forced
+                release_free_memory(n_pts)  # the step before's temporaries, ahead of the solve
+                sol = lp.solve(
+                    problem, backend=settings.backend, sigma_floor=1.0 / settings.ratio_threshold,
+                    keep=keep, factor=factor, rules=rules,
+                    keep_status=None if keep is None else status,
+                )  # fmt: skip
+            else:
+                sol = local
             new_delta = (sol.delta if hold_steps is None
                          else _snap_holds(sol.delta, hold_steps, in_place=True))  # fmt: skip
             if keep is not None:
@@ -478,11 +504,18 @@ def compensate_points(
             status = np.where(rank_full, 0, 1).astype(np.int8)
         step = (float(np.max(np.abs(new_delta - delta) * settings.weights))
                 if n_pts and strategy == "regular" else 0.0)  # fmt: skip
-        delta = new_delta
+        previous, delta = delta, new_delta
         if progress:
             progress(iterations / (iterations + 1))
-        residual, _ = _chunked_twist(k, q0, q0, *_added(delta, imposed, is_fixed))
-        residual_f = R.apply(residual)
+        if strategy == "optimized" and local is not None:
+            # the points the sub-path's step moved (clipping included): the others' twists
+            # are those of the step before
+            _twist_again(k, q0, delta, imposed, is_fixed, R, residual, residual_f,
+                         np.flatnonzero(np.any(delta != previous, axis=1)))  # fmt: skip
+        else:
+            residual, _ = _chunked_twist(k, q0, q0, *_added(delta, imposed, is_fixed))
+            residual_f = R.apply(residual)
+        del previous
         cancelled = _cancelled(residual_f, tol, relevant)
         if strategy == "optimized":
             # done when every point is cancelled on the nonlinear model or known uncompensable.
@@ -573,6 +606,18 @@ def _keep_entries(A: Array, rows: Array, cols: Array | None) -> None:
 def _added(delta: Array, imposed: Array, is_fixed: Array) -> tuple[Array, ...]:
     """What the commands add to q0: delta, and imposed where an axis is imposed."""
     return (delta, imposed) if is_fixed.any() else (delta,)
+
+
+def _twist_again(k: Kinematics, q0: Array, delta: Array, imposed: Array, is_fixed: Array,
+                 R: FeatureFrames, residual: Array, residual_f: Array, at: Array) -> None:
+    """residual (N, 6) and its filtered residual_f at the points at, computed again for the
+    correction delta (N, n), in place: the values a whole pass gives there."""
+    if not at.size:
+        return
+    plus = [p if len(p) == 1 else p[at] for p in _added(delta, imposed, is_fixed)]
+    twist, _ = _chunked_twist(k, q0[at], q0[at], *plus)
+    residual[at] = twist
+    residual_f[at] = R.subset(at).apply(twist, in_place=True)
 
 
 def _beyond(residual: Array, tol: Array) -> Array:

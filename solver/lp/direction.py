@@ -121,6 +121,19 @@ def _policy_rules(nominal: np.ndarray, policy: str, enabled: bool) -> StepRules:
     return StepRules(sign=sign, const=const, hold=hold)
 
 
+def restricted(rules: StepRules, idx: np.ndarray) -> StepRules:
+    """The rules of the sub-path through the points idx (sorted, unique): the step from
+    idx[j] to idx[j + 1] keeps its rules where the two are neighbours on the path, and has
+    none (sign 0, no hold) where the sub-path jumps over points."""
+    steps = idx[:-1]
+    joined = (np.diff(idx) == 1)[:, None]
+    return StepRules(
+        sign=np.where(joined, rules.sign[steps], 0).astype(np.int8),
+        const=np.where(joined, rules.const[steps], 0.0),
+        hold=joined & rules.hold[steps],
+    )
+
+
 # Steps per batch of the path-wide checks: their (steps, n) temporaries stay small.
 ROWS = 65536
 

@@ -434,6 +434,30 @@ class Factorization:
     def special(self) -> np.ndarray:
         return self.E.special
 
+    def subset(self, idx: np.ndarray) -> Factorization:
+        """The factorization of the points idx (sorted, unique) alone, as `factorize(A[idx],
+        ...)` gives it, with their last optimal bases (copies: `absorb` writes back what a
+        solve of the subset learns). Every entry is per point, so nothing is computed again."""
+        idx = np.asarray(idx, dtype=np.intp)
+        special = self.special
+        pos = np.searchsorted(special, idx)
+        pos_c = np.minimum(pos, max(special.size - 1, 0))
+        hit = special[pos_c] == idx if special.size else np.zeros(idx.size, dtype=bool)
+        at = pos_c[hit]
+        A = self.A[idx]
+        pattern = self.pattern[idx]
+        E = ReducedRows(A, self.S, pattern, np.flatnonzero(hit), self.rhs_map[at])
+        return Factorization(
+            A, self.S, self.w, self.rank_tol, self.sigma_floor, pattern, self.rank[idx], E,
+            self.rhs_map[at], self.ysc[at], self.selected[at],
+            basis=self.basis[idx], signs=self.signs[idx], groups=_pattern_groups(pattern),
+        )  # fmt: skip
+
+    def absorb(self, part: Factorization, idx: np.ndarray) -> None:
+        """Take back the optimal bases that solves of `part` (`subset(idx)`) found."""
+        self.basis[idx] = part.basis
+        self.signs[idx] = part.signs
+
 
 def factorize(
     A: np.ndarray,
