@@ -357,6 +357,54 @@ def test_outcome_residual_is_the_twist_at_the_corrections_written() -> None:
     np.testing.assert_allclose(out.residual, want, rtol=0, atol=1e-12)
 
 
+def test_later_steps_on_a_sub_path_give_the_whole_paths_outcome(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The second step solved on the sub-path it changes (`lp.solve_local`) gives the outcome
+    of the whole-path solve, field by field and bit for bit; so does a sub-path attempt that
+    has to give up (the whole path is then solved, from the same state)."""
+    import solver.api as api
+    import solver.compensation as comp
+    import solver.lp.local as local
+    from bench.generate import program_text
+
+    machine = api.load_machine(api.bundled_machines()["demo-wCBXbZYt"])
+    text = program_text(12000)
+    used: list[bool] = []
+    real = comp.lp.solve_local
+
+    def spy(*args: object, **kwargs: object) -> object:
+        got = real(*args, **kwargs)  # type: ignore[arg-type]
+        used.append(got is not None)
+        return got
+
+    monkeypatch.setattr(comp.lp, "solve_local", spy)
+
+    def outcome() -> comp.Outcome:
+        r = api.compensate_program(text, machine, "optimized", (),
+                                   api.CompensateOptions(include_points=False))  # fmt: skip
+        return r.outcome
+
+    monkeypatch.setattr(comp, "LOCAL_STEPS", False)
+    whole = outcome()
+    assert whole.iterations >= 2 and not used
+    monkeypatch.setattr(comp, "LOCAL_STEPS", True)
+    for share, expect in ((local.MAX_SHARE, True), (0.0, False)):
+        monkeypatch.setattr(local, "MAX_SHARE", share)
+        used.clear()
+        got = outcome()
+        assert used and all(u == expect for u in used)
+        for name in whole.__dataclass_fields__:
+            a, b = getattr(got, name), getattr(whole, name)
+            if isinstance(a, dict):
+                for key in a:
+                    np.testing.assert_array_equal(a[key], b[key], err_msg=f"{name}.{key}")
+            elif isinstance(a, np.ndarray):
+                np.testing.assert_array_equal(a, b, err_msg=name)
+            else:
+                assert a == b, name
+
+
 def test_batched_command_sums_are_the_whole_array_sums() -> None:
     """`_chunked_twist` with added arrays (the correction, an imposed one, one row broadcast)
     gives the twist of the summed commands exactly, across batch boundaries."""
