@@ -26,7 +26,7 @@ from solver.errors import OptionsError
 from solver.lp import direction
 from solver.lp.driver import ROWS, _at_bound, solve
 from solver.lp.fastpath import Factorization
-from solver.lp.problem import CompensationLP, LPSolution
+from solver.lp.problem import CompensationLP, LPSolution, _all_finite
 from solver.threads import thread_map
 
 # Points kept on each side of a point to solve (or of a broken rule) before the idle runs are
@@ -60,7 +60,7 @@ def solve_local(
     """
     A, b = problem.A, np.asarray(problem.b, dtype=float)
     N, m, n = A.shape
-    if b.shape != (N, m) or not np.all(np.isfinite(b)):
+    if b.shape != (N, m) or not _all_finite(b):
         raise OptionsError("b must be finite and of shape (N, m)")
     keep = np.asarray(keep, dtype=float)
     if keep.shape != (N, n) or np.asarray(keep_status).shape != (N,):
@@ -69,9 +69,10 @@ def solve_local(
     if N < 3 or kept.all():
         return None
     # Kept points whose rule to a kept neighbour is broken (rounding of the step before) are
-    # repaired by the whole-path solve too: their stretch is solved here.
-    broken = np.flatnonzero(direction.violations(rules, np.where(kept[:, None], keep, 0.0))
-                            .any(axis=1) & kept[:-1] & kept[1:])  # fmt: skip
+    # repaired by the whole-path solve too: their stretch is solved here. (A step next to a
+    # NaN row compares False: not broken.)
+    with np.errstate(invalid="ignore"):
+        broken = np.flatnonzero(direction.violations(rules, keep).any(axis=1))
     centres = np.union1d(np.flatnonzero(~kept), np.concatenate([broken, broken + 1]))
     spans = _stretches(centres, rules, N)
     if spans is None:
