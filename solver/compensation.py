@@ -212,13 +212,6 @@ class FeatureFrames:
         thread_map(one, range(0, self.idx.size, CHUNK))
         return out
 
-    def subset(self, at: Array) -> FeatureFrames:
-        """The frames of the points at (sorted, unique), numbered as in at."""
-        pos = np.searchsorted(self.idx, at)
-        pos_c = np.minimum(pos, max(self.idx.size - 1, 0))
-        hit = (self.idx[pos_c] == at) if self.idx.size else np.zeros(at.size, dtype=bool)
-        return FeatureFrames(np.flatnonzero(hit), self.R[pos_c[hit]])
-
 
 def _frames(
     k: Kinematics, q: Array, processes: Sequence[Process], index: Array
@@ -440,33 +433,35 @@ def compensate_points(
                 settings.weights, lower, upper, nominal,
                 settings.direction_constraints, settings.idle_axes, hold_steps, free_steps,
             )  # fmt: skip
+            b = np.zeros((0, 6))  # the problem holds what it needs of it (memory)
             # After the first step only what is not settled is solved again: the points the
             # previous step settled keep their correction, except in the general solver's
             # windows that hold an unsettled point (solved again whole, as before).
             keep = None
+            clipped = None
             if iterations > 1:
                 kept_rows = _kept(done, general)
                 if LOCAL_STEPS and factor is not None and rules is not None:
-                    # a new array: delta, the last step's result, then tells which points the
-                    # sub-path's solve moves (their twists alone are computed again)
-                    keep = np.clip(delta, lower, upper)
-                    keep[~kept_rows] = np.nan
+                    # the points the clip below moves: their twists change too
+                    clipped = np.any((delta < lower) | (delta > upper), axis=1)
+                # in delta's buffer: the step's old correction is not needed again (memory)
+                keep = np.clip(delta, lower, upper, out=delta)
+                keep[~kept_rows] = np.nan
+                if clipped is not None and factor is not None and rules is not None:
+                    # the filtered residual is formed again from the patched one (memory)
+                    del residual_f
                     local = lp.solve_local(
                         problem, settings.backend, keep=keep, keep_status=status,
                         factor=factor, rules=rules, sigma_floor=1.0 / settings.ratio_threshold,
                     )  # fmt: skip
-                    if local is None:
-                        delta = keep  # the old correction is not needed again (memory)
-                else:
-                    # in delta's buffer: the step's old correction is not needed again (memory)
-                    keep = np.clip(delta, lower, upper, out=delta)
-                    keep[~kept_rows] = np.nan
             if local is None:
                 # Recomputed after the step (memory: not held while it solves). Keeping them
                 # through a whole-path step, to compute again only the points it moves, saved
                 # one twist pass (~0.15 s at 10^6 points) but raised the peak by 60 MB (the
                 # HTTP server's to 1.52 GB). A sub-path's step holds no path-sized arrays.
-                del residual, residual_f
+                del residual
+                if clipped is None:
+                    del residual_f
                 # compensability: a direction that needs over ratio_threshold times its
                 # (scaled) size in weighted correction is flagged singular and left, never forced
                 release_free_memory(n_pts)  # the step before's temporaries, ahead of the solve
@@ -489,7 +484,7 @@ def compensate_points(
             left = _beyond(sol.residual, tol[rows])  # the components the LP leaves
             # not needed for the nonlinear check that follows (memory)
             del sol
-            problem, b = None, np.zeros((0, 6))
+            problem = None
         else:
             # the seed's regular compensation: Gauss-Newton, Jacobian at the current commands
             if iterations > 1:
@@ -504,18 +499,20 @@ def compensate_points(
             status = np.where(rank_full, 0, 1).astype(np.int8)
         step = (float(np.max(np.abs(new_delta - delta) * settings.weights))
                 if n_pts and strategy == "regular" else 0.0)  # fmt: skip
-        previous, delta = delta, new_delta
+        if strategy == "optimized" and local is not None:
+            # the points the sub-path's step moved, or the clip (NaN rows of keep: the ones it
+            # solved): the others' twists are those of the step before
+            assert keep is not None and clipped is not None
+            moved = clipped | np.any(new_delta != keep, axis=1)
+            delta = new_delta
+            _twist_again(k, q0, delta, imposed, is_fixed, residual, np.flatnonzero(moved))
+            del keep, moved
+        else:
+            delta = new_delta
+            residual, _ = _chunked_twist(k, q0, q0, *_added(delta, imposed, is_fixed))
         if progress:
             progress(iterations / (iterations + 1))
-        if strategy == "optimized" and local is not None:
-            # the points the sub-path's step moved (clipping included): the others' twists
-            # are those of the step before
-            _twist_again(k, q0, delta, imposed, is_fixed, R, residual, residual_f,
-                         np.flatnonzero(np.any(delta != previous, axis=1)))  # fmt: skip
-        else:
-            residual, _ = _chunked_twist(k, q0, q0, *_added(delta, imposed, is_fixed))
-            residual_f = R.apply(residual)
-        del previous
+        residual_f = R.apply(residual)
         cancelled = _cancelled(residual_f, tol, relevant)
         if strategy == "optimized":
             # done when every point is cancelled on the nonlinear model or known uncompensable.
@@ -609,15 +606,13 @@ def _added(delta: Array, imposed: Array, is_fixed: Array) -> tuple[Array, ...]:
 
 
 def _twist_again(k: Kinematics, q0: Array, delta: Array, imposed: Array, is_fixed: Array,
-                 R: FeatureFrames, residual: Array, residual_f: Array, at: Array) -> None:
-    """residual (N, 6) and its filtered residual_f at the points at, computed again for the
-    correction delta (N, n), in place: the values a whole pass gives there."""
+                 residual: Array, at: Array) -> None:
+    """residual (N, 6) at the points at computed again for the correction delta (N, n), in
+    place: the values a whole pass gives there."""
     if not at.size:
         return
     plus = [p if len(p) == 1 else p[at] for p in _added(delta, imposed, is_fixed)]
-    twist, _ = _chunked_twist(k, q0[at], q0[at], *plus)
-    residual[at] = twist
-    residual_f[at] = R.subset(at).apply(twist, in_place=True)
+    residual[at], _ = _chunked_twist(k, q0[at], q0[at], *plus)
 
 
 def _beyond(residual: Array, tol: Array) -> Array:
