@@ -438,16 +438,16 @@ def compensate_points(
             # previous step settled keep their correction, except in the general solver's
             # windows that hold an unsettled point (solved again whole, as before).
             keep = None
-            clipped = None
+            clipped = None  # with a sub-path's step: the points the clip below moves
             if iterations > 1:
                 kept_rows = _kept(done, general)
-                if LOCAL_STEPS and factor is not None and rules is not None:
-                    # the points the clip below moves: their twists change too
+                sub_path = LOCAL_STEPS and factor is not None and rules is not None
+                if sub_path:
                     clipped = np.any((delta < lower) | (delta > upper), axis=1)
                 # in delta's buffer: the step's old correction is not needed again (memory)
                 keep = np.clip(delta, lower, upper, out=delta)
                 keep[~kept_rows] = np.nan
-                if clipped is not None and factor is not None and rules is not None:
+                if sub_path and factor is not None and rules is not None:
                     # the filtered residual is formed again from the patched one (memory)
                     del residual_f
                     local = lp.solve_local(
@@ -458,7 +458,8 @@ def compensate_points(
                 # Recomputed after the step (memory: not held while it solves). Keeping them
                 # through a whole-path step, to compute again only the points it moves, saved
                 # one twist pass (~0.15 s at 10^6 points) but raised the peak by 60 MB (the
-                # HTTP server's to 1.52 GB). A sub-path's step holds no path-sized arrays.
+                # HTTP server's to 1.52 GB). A sub-path's step holds the residual alone (its
+                # own arrays are far smaller than a whole-path solve's).
                 del residual
                 if clipped is None:
                     del residual_f
