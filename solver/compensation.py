@@ -426,7 +426,7 @@ def compensate_points(
     for iterations in range(1, MAX_ITERATIONS + 1 if n_pts else 1):
         b = _rhs(A, delta, residual_f, relevant)
         b[quiet] = 0.0
-        local: lp.LPSolution | None = None  # a step solved on a sub-path
+        local: lp.LocalSolution | None = None  # a step solved on a sub-path
         if strategy == "optimized":
             problem = lp.CompensationLP(
                 A_lp, b if every else b[:, rows], scale[rows], tol[rows],
@@ -471,21 +471,25 @@ def compensate_points(
                     keep=keep, factor=factor, rules=rules,
                     keep_status=None if keep is None else status,
                 )  # fmt: skip
+                new_delta = (sol.delta if hold_steps is None
+                             else _snap_holds(sol.delta, hold_steps, in_place=True))  # fmt: skip
+                same = (None if keep is None else
+                        np.all(np.isfinite(keep), axis=1) & np.all(new_delta == keep, axis=1))
+                left = _beyond(sol.residual, tol[rows])  # the components the LP leaves
+                step_flags = (sol.status, sol.reversal_held, sol.general)
+                del sol
             else:
-                sol = local
-            new_delta = (sol.delta if hold_steps is None
-                         else _snap_holds(sol.delta, hold_steps, in_place=True))  # fmt: skip
-            if keep is not None:
+                # keep's buffer holds the solution: what differs from the step before is
+                # found from the rows the sub-path's solve had and the held ones the snap sets
+                new_delta, same = _settled_in_place(local, hold_steps, kept_rows)
+                left = local.beyond
+                step_flags = (local.status, local.reversal_held, local.general)
+            if same is not None:
                 # a kept point the repair left alone keeps its status and flags
-                same = np.all(np.isfinite(keep), axis=1) & np.all(new_delta == keep, axis=1)
-                sol.status[same] = status[same]
-                sol.reversal_held[same] = reversal_held[same]
-                sol.general[same] = general[same]
-            status, reversal_held, general = sol.status, sol.reversal_held, sol.general
-            left = _beyond(sol.residual, tol[rows])  # the components the LP leaves
-            # not needed for the nonlinear check that follows (memory)
-            del sol
-            problem = None
+                for new, old in zip(step_flags, (status, reversal_held, general), strict=True):
+                    new[same] = old[same]
+            status, reversal_held, general = step_flags
+            problem = None  # not needed for the nonlinear check that follows (memory)
         else:
             # the seed's regular compensation: Gauss-Newton, Jacobian at the current commands
             if iterations > 1:
@@ -501,13 +505,13 @@ def compensate_points(
         step = (float(np.max(np.abs(new_delta - delta) * settings.weights))
                 if n_pts and strategy == "regular" else 0.0)  # fmt: skip
         if strategy == "optimized" and local is not None:
-            # the points the sub-path's step moved, or the clip (NaN rows of keep: the ones it
-            # solved): the others' twists are those of the step before
-            assert keep is not None and clipped is not None
-            moved = clipped | np.any(new_delta != keep, axis=1)
+            # the points the clip or the sub-path's step moved (and the ones it solved): the
+            # others' twists are those of the step before
+            assert clipped is not None and same is not None
             delta = new_delta
-            _twist_again(k, q0, delta, imposed, is_fixed, residual, np.flatnonzero(moved))
-            del keep, moved
+            _twist_again(k, q0, delta, imposed, is_fixed, residual,
+                         np.flatnonzero(clipped | ~same))  # fmt: skip
+            local = None
         else:
             delta = new_delta
             residual, _ = _chunked_twist(k, q0, q0, *_added(delta, imposed, is_fixed))
@@ -604,6 +608,29 @@ def _keep_entries(A: Array, rows: Array, cols: Array | None) -> None:
 def _added(delta: Array, imposed: Array, is_fixed: Array) -> tuple[Array, ...]:
     """What the commands add to q0: delta, and imposed where an axis is imposed."""
     return (delta, imposed) if is_fixed.any() else (delta,)
+
+
+def _settled_in_place(local: lp.LocalSolution, hold_steps: Array | None,
+                      kept_rows: Array) -> tuple[Array, Array]:
+    """A sub-path step's corrections (N, n), with held runs snapped (in keep's buffer, which
+    they are), and which points are kept ones left as they were (N,): as `keep ==` the
+    snapped whole-path solution would tell. Only the sub-path's rows can have been solved
+    differently; outside it, the snap alone can change a held row."""
+    delta = local.delta
+    outside_held = np.zeros(0, dtype=np.intp)
+    if hold_steps is not None:
+        held = np.flatnonzero(np.any(hold_steps, axis=1)) + 1
+        inside = np.zeros(len(delta), dtype=bool)
+        inside[local.idx] = True
+        outside_held = held[~inside[held]]
+        before_out = delta[outside_held]
+        _snap_holds(delta, hold_steps, in_place=True)
+    differs = np.zeros(len(delta), dtype=bool)
+    # NaN rows of before (the points solved) compare unequal
+    differs[local.idx] = np.any(delta[local.idx] != local.before, axis=1)
+    if outside_held.size:
+        differs[outside_held] = np.any(delta[outside_held] != before_out, axis=1)
+    return delta, kept_rows & ~differs
 
 
 def _twist_again(k: Kinematics, q0: Array, delta: Array, imposed: Array, is_fixed: Array,

@@ -13,7 +13,7 @@ where an inequality binds (`window`, `driver`) and interchangeable backends (`ba
 
 from solver.lp.backends import BACKENDS
 from solver.lp.driver import solve
-from solver.lp.local import solve_local
+from solver.lp.local import LocalSolution, solve_local
 from solver.lp.problem import CompensationLP, LPSolution
 
-__all__ = ["BACKENDS", "CompensationLP", "LPSolution", "solve", "solve_local"]
+__all__ = ["BACKENDS", "CompensationLP", "LPSolution", "LocalSolution", "solve", "solve_local"]

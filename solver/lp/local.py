@@ -20,13 +20,15 @@ whole path.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from solver.errors import OptionsError
 from solver.lp import direction
-from solver.lp.driver import ROWS, _at_bound, solve
+from solver.lp.driver import ROWS, solve
 from solver.lp.fastpath import Factorization
-from solver.lp.problem import CompensationLP, LPSolution, _all_finite
+from solver.lp.problem import CompensationLP, _all_finite
 from solver.threads import thread_map
 
 # Points kept on each side of a point to solve (or of a broken rule) before the idle runs are
@@ -36,6 +38,26 @@ MARGIN = 64
 MAX_SHARE = 0.25
 # Steps scanned at a time for the end of an idle run.
 SCAN = 4096
+
+
+@dataclass
+class LocalSolution:
+    """What `solve` returns for the same call, in the parts a later step reads.
+
+    delta: (N, n) the corrections, in keep's own buffer (its rows overwritten where the
+    sub-path's solve gives other values). status, reversal_held, general: (N,) as `solve`'s.
+    beyond: (N, m) bool, |A delta - b| > row_tol: `solve`'s residual compared with the row
+    tolerances (the residual itself is not kept: memory). idx: (K,) the sub-path's points;
+    before: (K, n) keep's rows there before the solve (NaN rows: the points solved).
+    """
+
+    delta: np.ndarray
+    status: np.ndarray
+    reversal_held: np.ndarray
+    general: np.ndarray
+    beyond: np.ndarray
+    idx: np.ndarray
+    before: np.ndarray
 
 
 def solve_local(
@@ -49,22 +71,24 @@ def solve_local(
     rank_tol: float = 1e-9,
     sigma_floor: float = 0.0,
     threads: int | None = None,
-) -> LPSolution | None:
+) -> LocalSolution | None:
     """`solve(problem, backend, keep=keep, keep_status=keep_status, factor=factor,
-    rules=rules, ...)` on a sub-path; the same solution, or None (see the module docstring).
+    rules=rules, ...)` on a sub-path: the same solution (`LocalSolution`), or None (see the
+    module docstring).
 
     The problem must be one that a whole-path `solve` with this factor and these rules has
     validated before, with another b: only b is checked here (the sub-problem is validated by
-    its own solve). keep (N, n): the kept points' values, NaN rows to solve; keep_status (N,).
-    factor takes back the optimal bases the sub-path's solve finds.
+    its own solve). keep (N, n) float64: the kept points' values, NaN rows to solve; it is
+    overwritten with the solution when one is returned (else left as it was). keep_status
+    (N,). factor takes back the optimal bases the sub-path's solve finds.
     """
     A, b = problem.A, np.asarray(problem.b, dtype=float)
     N, m, n = A.shape
     if b.shape != (N, m) or not _all_finite(b):
         raise OptionsError("b must be finite and of shape (N, m)")
-    keep = np.asarray(keep, dtype=float)
-    if keep.shape != (N, n) or np.asarray(keep_status).shape != (N,):
-        raise OptionsError("keep and keep_status must be of the problem's N points")
+    if not (isinstance(keep, np.ndarray) and keep.dtype == np.float64 and keep.shape == (N, n)
+            and np.asarray(keep_status).shape == (N,)):  # fmt: skip
+        raise OptionsError("keep (float64) and keep_status must be of the problem's N points")
     kept = np.all(np.isfinite(keep), axis=1)
     if N < 3 or kept.all():
         return None
@@ -99,14 +123,16 @@ def solve_local(
     if sol.general[ends].any() or not np.array_equal(sol.delta[ends], keep_sub[ends]):
         return None  # a repair window reached a stretch's end: the whole path decides
     factor.absorb(part, idx)
-    delta = keep.copy()
-    delta[idx] = sol.delta
-    residual = np.empty((N, m))
+    keep[idx] = sol.delta  # the solution in keep's buffer (memory: no second (N, n) array)
+    beyond = np.empty((N, m), dtype=bool)
+    row_tol = np.asarray(problem.row_tol, dtype=float)
 
-    def form(s: int) -> None:  # the whole-path solve's residual, batch by batch
+    def form(s: int) -> None:  # the whole-path solve's residual, batch by batch, compared
         sl = slice(s, s + ROWS)
-        np.einsum("kij,kj->ki", A[sl], delta[sl], out=residual[sl])
-        residual[sl] -= b[sl]
+        r = np.empty((len(keep[sl]), m))
+        np.einsum("kij,kj->ki", A[sl], keep[sl], out=r)
+        r -= b[sl]
+        np.greater(np.abs(r), row_tol, out=beyond[sl])
 
     thread_map(form, range(0, N, ROWS))
     status = np.array(keep_status, dtype=np.int8)
@@ -115,14 +141,8 @@ def solve_local(
     general[idx] = sol.general
     held = np.zeros(N, dtype=bool)
     held[idx] = sol.reversal_held
-    return LPSolution(
-        delta=delta,
-        residual=residual,
-        status=status,
-        at_bound=_at_bound(delta, problem.lower, problem.upper, general),
-        reversal_held=held,
-        general=general,
-    )
+    return LocalSolution(delta=keep, status=status, reversal_held=held, general=general,
+                         beyond=beyond, idx=idx, before=keep_sub)  # fmt: skip
 
 
 def _stretches(centres: np.ndarray, rules: direction.StepRules, N: int

@@ -405,6 +405,43 @@ def test_later_steps_on_a_sub_path_give_the_whole_paths_outcome(
                 assert a == b, name
 
 
+def test_a_sub_path_steps_settled_points_are_those_a_comparison_with_keep_finds() -> None:
+    """`_settled_in_place` against the whole-path rule (snap, then compare with keep): a held
+    run whose first point the sub-path's solve moved carries the change outside the sub-path,
+    and a held row the solve moved and the snap set back counts as left alone."""
+    from solver.compensation import _settled_in_place
+    from solver.lp import LocalSolution
+
+    rng = np.random.default_rng(1)
+    N, n = 40, 3
+    keep = rng.standard_normal((N, n))
+    hold = np.zeros((N - 1, n), dtype=bool)
+    hold[9:15, 2] = True  # points 10..15 hold axis 2 to point 9
+    hold[24:27, 1] = True  # points 25..27 hold axis 1 to point 24
+    keep = _snap_holds(keep, hold)
+    keep[30] = np.nan  # a point to solve
+    idx = np.arange(5, 13)  # a stretch of the sub-path: the run 9..15 crosses its end
+    solved = keep.copy()
+    solved[9, 2] += 0.5  # the run's first point moved: 13..15 follow it when snapped
+    solved[6, 0] += 0.25
+    solved[25, 1] += 1e-12  # moved within the hold's tolerance: the snap sets it back
+    solved[30] = 0.0
+    idx = np.concatenate([idx, [23, 24, 25, 26, 29, 30, 31]])
+    want_delta = _snap_holds(solved, hold)
+    want_same = np.all(np.isfinite(keep), axis=1) & np.all(want_delta == keep, axis=1)
+    buffer = keep.copy()
+    buffer[idx] = solved[idx]
+    local = LocalSolution(delta=buffer, status=np.zeros(N, dtype=np.int8),
+                          reversal_held=np.zeros(N, dtype=bool), general=np.zeros(N, dtype=bool),
+                          beyond=np.zeros((N, 2), dtype=bool), idx=idx,
+                          before=keep[idx])  # fmt: skip
+    delta, same = _settled_in_place(local, hold, np.all(np.isfinite(keep), axis=1))
+    assert delta is buffer
+    np.testing.assert_array_equal(delta, want_delta)
+    np.testing.assert_array_equal(same, want_same)
+    assert not same[[6, 9, 12, 13, 14, 15, 30]].any() and same[[0, 20, 25, 26, 27]].all()
+
+
 def test_batched_command_sums_are_the_whole_array_sums() -> None:
     """`_chunked_twist` with added arrays (the correction, an imposed one, one row broadcast)
     gives the twist of the summed commands exactly, across batch boundaries."""

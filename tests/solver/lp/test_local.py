@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from solver.lp import CompensationLP, LPSolution, local, solve, solve_local
+from solver.lp import CompensationLP, LocalSolution, LPSolution, local, solve, solve_local
 from solver.lp.direction import restricted, step_rules, violations
 from solver.lp.fastpath import Factorization, factorize, solve_factored
 from tests.solver.lp.paths import reversing_path
@@ -44,9 +44,10 @@ def _second_step(
     return replace(p, b=b), keep, first.status, fac
 
 
-def _assert_same(a: LPSolution, b: LPSolution) -> None:
-    for name in ("delta", "residual", "status", "at_bound", "reversal_held", "general"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+def _assert_same(got: LocalSolution, whole: LPSolution, problem: CompensationLP) -> None:
+    for name in ("delta", "status", "reversal_held", "general"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(whole, name), err_msg=name)
+    np.testing.assert_array_equal(got.beyond, np.abs(whole.residual) > problem.row_tol)
 
 
 def test_the_sub_path_gives_the_whole_paths_solution_bit_for_bit() -> None:
@@ -57,9 +58,11 @@ def test_the_sub_path_gives_the_whole_paths_solution_bit_for_bit() -> None:
     fac.signs[reopened] = 0
     fac_whole, fac_local = copy.deepcopy(fac), copy.deepcopy(fac)
     whole = solve(p, keep=keep, keep_status=status, factor=fac_whole, rules=rules)
-    got = solve_local(p, "highs", keep=keep, keep_status=status, factor=fac_local, rules=rules)
-    assert got is not None
-    _assert_same(got, whole)
+    mine = keep.copy()
+    got = solve_local(p, "highs", keep=mine, keep_status=status, factor=fac_local, rules=rules)
+    assert got is not None and got.delta is mine  # in the caller's buffer
+    _assert_same(got, whole, p)
+    np.testing.assert_array_equal(got.before, keep[got.idx])
     # the repair solved the reopened windows again, and the bases it learnt are taken back
     # as the whole solve keeps them
     assert reopened.sum() > 100 and got.general[reopened].mean() > 0.9
@@ -79,10 +82,10 @@ def test_a_kept_point_that_breaks_a_rule_is_repaired_as_in_the_whole_solve() -> 
                          p.lower[k, 0], p.upper[k, 0])  # fmt: skip
     assert violations(rules, keep[k - 1 : k + 1])[0, 0]
     whole = solve(p, keep=keep, keep_status=status, factor=copy.deepcopy(fac), rules=rules)
-    got = solve_local(p, "highs", keep=keep, keep_status=status, factor=copy.deepcopy(fac),
-                      rules=rules)  # fmt: skip
+    got = solve_local(p, "highs", keep=keep.copy(), keep_status=status,
+                      factor=copy.deepcopy(fac), rules=rules)  # fmt: skip
     assert got is not None
-    _assert_same(got, whole)
+    _assert_same(got, whole, p)
     assert got.delta[k, 0] != keep[k, 0]  # moved by the repair
     assert not violations(rules, got.delta).any()
 
@@ -100,9 +103,11 @@ def test_a_window_at_a_stretchs_end_leaves_the_decision_to_the_whole_path(
     monkeypatch.setattr(local, "MARGIN", 0)
     monkeypatch.setattr(local, "_widen_left", lambda lo, rules: lo)
     monkeypatch.setattr(local, "_widen_right", lambda hi, rules, N: hi)
-    assert solve_local(p, "highs", keep=keep, keep_status=status, factor=fac,
+    mine = keep.copy()
+    assert solve_local(p, "highs", keep=mine, keep_status=status, factor=fac,
                        rules=rules) is None  # fmt: skip
     np.testing.assert_array_equal(fac.basis, before.basis)
+    np.testing.assert_array_equal(mine, keep)  # left as it was
     monkeypatch.undo()
     assert solve_local(p, "highs", keep=keep, keep_status=status, factor=fac,
                        rules=rules) is not None  # fmt: skip
