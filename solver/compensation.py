@@ -324,8 +324,9 @@ def compensate_points(
         relevant = np.ones((n_pts, 6), dtype=bool)
         R = FeatureFrames(np.zeros(0, dtype=np.intp), np.zeros((0, 3, 3)))
     error, outside_cal = _chunked_twist(k, q0, q0)
-    # in place: the unfiltered error is not read before the outcome computes it again
-    error_f = R.apply(error, in_place=True)
+    # Held for the outcome (48 MB at 10^6 points): computing it again there took 0.4 s of CPU
+    # beside the program's write, on the run's last stretch. Filtered into a copy.
+    error_f = R.apply(error)
     lower, upper, travel_lo, travel_hi = _bounds(machine, q0, settings)
 
     # points already within tolerance keep exactly zero correction: no rounding noise is written
@@ -351,8 +352,7 @@ def compensate_points(
     # mapped as they are first written, not all filled with zeros here (0.11 s at 10^6 points)
     delta = np.zeros(q0.shape)
     residual, residual_f = error, error_f
-    # computed again for the outcome: not held while the steps solve (memory)
-    del error, error_f
+    del error_f  # the outcome forms it again from error (memory)
     if np.any(imposed):
         residual, _ = _chunked_twist(k, q0, q0 + imposed)
         residual_f = R.apply(residual)
@@ -543,7 +543,6 @@ def compensate_points(
     correction = k.to_commands(delta)
     if on_correction is not None:
         on_correction(correction)  # final: a caller may write the program meanwhile
-    error, _ = _chunked_twist(k, q0, q0)
     error_f = R.apply(error)
     cancelled = _cancelled(residual_f, tol, relevant)
     cause = np.where(
