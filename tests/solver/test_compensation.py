@@ -342,7 +342,8 @@ def test_snap_holds_sets_each_held_run_to_its_first_point(
 def test_outcome_residual_is_the_twist_at_the_corrections_written() -> None:
     """The outcome's residual is the nonlinear model's at the final corrections, at every
     point: also after the later steps, which compute it again only for the points they move
-    (a mixed program: face passes, five-axis sweeps, canned cycles; two steps)."""
+    (a mixed program: face passes, five-axis sweeps, canned cycles; two steps). Its error is
+    the nominal twist."""
     import solver.api as api
     from bench.generate import program_text
 
@@ -355,6 +356,10 @@ def test_outcome_residual_is_the_twist_at_the_corrections_written() -> None:
     want, _ = k.residual_twist_numpy(k.to_internal(out.commands),
                                      k.to_internal(out.commands + out.correction))  # fmt: skip
     np.testing.assert_allclose(out.residual, want, rtol=0, atol=1e-12)
+    # and its error is the nominal one, unfiltered (held from the start, not formed again)
+    nominal, _ = k.residual_twist_numpy(k.to_internal(out.commands), k.to_internal(out.commands))
+    np.testing.assert_allclose(out.error, nominal, rtol=0, atol=1e-12)
+    assert not np.allclose(out.error, out.error_f)  # the flank passes' frames rotate it
 
 
 def test_later_steps_on_a_sub_path_give_the_whole_paths_outcome(
