@@ -121,6 +121,14 @@ def _policy_rules(nominal: np.ndarray, policy: str, enabled: bool) -> StepRules:
     return StepRules(sign=sign, const=const, hold=hold)
 
 
+def idle_steps(rules: StepRules, steps: slice) -> np.ndarray:
+    """(steps,) bool: the steps an idle rule (a hold, or a monotone idle step: const 0) makes
+    part of an idle run, which a repair window does not cut."""
+    idle = rules.hold[steps] | ((rules.sign[steps] != 0) & (rules.const[steps] == 0))
+    out: np.ndarray = np.any(idle, axis=1)
+    return out
+
+
 def restricted(rules: StepRules, idx: np.ndarray) -> StepRules:
     """The rules of the sub-path through the points idx (sorted, unique): the step from
     idx[j] to idx[j + 1] keeps its rules where the two are neighbours on the path, and has

@@ -92,8 +92,7 @@ def _idle_runs(rules: direction.StepRules) -> tuple[np.ndarray, np.ndarray]:
 
     def one(s: int) -> None:
         sl = slice(s, s + ROWS)
-        idle = rules.hold[sl] | ((rules.sign[sl] != 0) & (rules.const[sl] == 0))
-        sticky[sl] = np.any(idle, axis=1)
+        sticky[sl] = direction.idle_steps(rules, sl)
 
     thread_map(one, range(0, K, ROWS))
     idx = np.arange(K)

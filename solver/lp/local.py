@@ -174,19 +174,11 @@ def _groups(centres: np.ndarray) -> list[np.ndarray]:
     return np.split(centres, cuts)
 
 
-def _sticky(rules: direction.StepRules, s0: int, s1: int) -> np.ndarray:
-    """(s1 - s0,) steps that an idle rule makes part of an idle run (as `driver._idle_runs`)."""
-    sl = slice(s0, s1)
-    idle = rules.hold[sl] | ((rules.sign[sl] != 0) & (rules.const[sl] == 0))
-    out: np.ndarray = np.any(idle, axis=1)
-    return out
-
-
 def _widen_left(lo: int, rules: direction.StepRules) -> int:
     """lo moved left while the step before it is idle, then one point more."""
     while lo > 0:
         s0 = max(0, lo - SCAN)
-        st = _sticky(rules, s0, lo)  # steps s0 .. lo-1
+        st = direction.idle_steps(rules, slice(s0, lo))  # steps s0 .. lo-1
         if st[-1]:
             calm = np.flatnonzero(~st)
             if not calm.size:
@@ -201,7 +193,7 @@ def _widen_right(hi: int, rules: direction.StepRules, N: int) -> int:
     """hi moved right while the step after it is idle, then one point more."""
     while hi < N - 1:
         s1 = min(N - 1, hi + SCAN)
-        st = _sticky(rules, hi, s1)  # steps hi .. s1-1
+        st = direction.idle_steps(rules, slice(hi, s1))  # steps hi .. s1-1
         if st[0]:
             calm = np.flatnonzero(~st)
             if not calm.size:
