@@ -57,6 +57,16 @@ BASIS_DET_RATIO = 1e-12
 CHUNK = 16384
 
 
+def _positions_in(sorted_idx: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which entries of idx are in sorted_idx (sorted, unique), and where: hit (len(idx),)
+    bool and pos (len(idx),) int, the position in sorted_idx wherever hit."""
+    if not sorted_idx.size:
+        return np.zeros(len(idx), dtype=bool), np.zeros(len(idx), dtype=np.intp)
+    pos = np.minimum(np.searchsorted(sorted_idx, idx), sorted_idx.size - 1)
+    hit: np.ndarray = sorted_idx[pos] == idx
+    return hit, pos
+
+
 class ReducedRows:
     """E (N, m, n) of a FastResult without storing it for any point.
 
@@ -104,11 +114,9 @@ class ReducedRows:
             sel = np.flatnonzero(pat == code)
             rows = _pattern_rows(code, m)
             out[sel, : rows.size] = self._S[rows][None, :, None] * self._A[idx[sel]][:, rows]
-        if self._special.size:
-            pos = np.searchsorted(self._special, idx)
-            pos_c = np.minimum(pos, self._special.size - 1)
-            hit = self._special[pos_c] == idx
-            out[hit] = self.special_rows(pos_c[hit])
+        hit, pos = _positions_in(self._special, idx)
+        if hit.any():
+            out[hit] = self.special_rows(pos[hit])
         return out
 
 
@@ -439,11 +447,8 @@ class Factorization:
         ...)` gives it, with their last optimal bases (copies: `absorb` writes back what a
         solve of the subset learns). Every entry is per point, so nothing is computed again."""
         idx = np.asarray(idx, dtype=np.intp)
-        special = self.special
-        pos = np.searchsorted(special, idx)
-        pos_c = np.minimum(pos, max(special.size - 1, 0))
-        hit = special[pos_c] == idx if special.size else np.zeros(idx.size, dtype=bool)
-        at = pos_c[hit]
+        hit, pos = _positions_in(self.special, idx)
+        at = pos[hit]
         A = self.A[idx]
         pattern = self.pattern[idx]
         E = ReducedRows(A, self.S, pattern, np.flatnonzero(hit), self.rhs_map[at])
@@ -574,9 +579,8 @@ class ReducedRHS:
             sel = np.flatnonzero(pat == code)
             rows = _pattern_rows(code, m)
             out[sel, : rows.size] = Sb[sel][:, rows]
-        if fac.special.size:
-            pos = np.minimum(np.searchsorted(fac.special, idx), fac.special.size - 1)
-            hit = fac.special[pos] == idx
+        hit, pos = _positions_in(fac.special, idx)
+        if hit.any():
             r = fac.rhs_map.shape[1]
             out[hit] = 0.0
             out[hit, :r] = np.einsum("kij,kj->ki", fac.rhs_map[pos[hit]], Sb[hit])
@@ -672,10 +676,8 @@ def free_residual(fac: Factorization, b: np.ndarray, idx: np.ndarray) -> np.ndar
     Raises ValueError if idx holds an uncertified point."""
     idx = np.asarray(idx, dtype=np.intp)
     m = fac.A.shape[1]
-    if fac.special.size:
-        pos = np.minimum(np.searchsorted(fac.special, idx), fac.special.size - 1)
-        if np.any(fac.special[pos] == idx):
-            raise ValueError("free_residual of an uncertified point: solve it instead")
+    if _positions_in(fac.special, idx)[0].any():
+        raise ValueError("free_residual of an uncertified point: solve it instead")
     bits = (fac.pattern[idx][:, None] >> np.arange(m)[None, :]) & 1
     out: np.ndarray = -b[idx] * (1 - bits)
     return out
