@@ -441,13 +441,13 @@ def compensate_points(
             clipped = None  # with a sub-path's step: the points the clip below moves
             if iterations > 1:
                 kept_rows = _kept(done, general)
-                sub_path = LOCAL_STEPS and factor is not None and rules is not None
-                if sub_path:
+                if LOCAL_STEPS:
                     clipped = np.any((delta < lower) | (delta > upper), axis=1)
                 # in delta's buffer: the step's old correction is not needed again (memory)
                 keep = np.clip(delta, lower, upper, out=delta)
                 keep[~kept_rows] = np.nan
-                if sub_path and factor is not None and rules is not None:
+                if clipped is not None:
+                    assert factor is not None and rules is not None  # set with the first step
                     # the filtered residual is formed again from the patched one (memory)
                     del residual_f
                     local = lp.solve_local(
