@@ -16,7 +16,7 @@ hole lines (`X.. Y..` in a G81..G89 cycle under way) are read with the same `par
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -24,6 +24,10 @@ import numpy as np
 # extension was not built (numpy's code then); imported once, by the scan
 from solver.gcode.scan import AXIS_ORDER, C_AXIS, C_F, C_G, C_LF, NUMBERS_ONLY, TextScan, _text
 from solver.threads import thread_map
+
+# numpy >= 2.4 types some index arrays (sums with a bool array, a dtype chosen at run time)
+# as generic, which it does not take as an index: named here for mypy
+_Ints = np.ndarray[tuple[int, ...], np.dtype[np.int64]]
 
 if TYPE_CHECKING:
     from solver.gcode.blocks import Block
@@ -263,12 +267,12 @@ def _axis_words_numpy(scan: TextScan, t0: int, t1: int, r0: int, col_of: np.ndar
     nxt = scan.tok_pos[t0 + sel + 1]  # the next letter or line feed (or the sentinel)
     buf = scan.buf
     ns = lp + 1
-    blank = _BLANK_BYTE[buf[ns]]
+    blank = _BLANK_BYTE[buf[cast(_Ints, ns)]]
     while blank.any():  # `X 12.5`: blanks between letter and number
         ns = ns + blank
-        blank = _BLANK_BYTE[buf[ns]] & blank
+        blank = _BLANK_BYTE[buf[cast(_Ints, ns)]] & blank
     ne = nxt
-    back = _NONNUM_END[buf[ne - 1]]
+    back = _NONNUM_END[buf[cast(_Ints, ne - 1)]]
     while back.any():  # blanks (and a CR) between the number and what follows
         ne = ne - back
         back = _NONNUM_END[buf[ne - 1]] & back
@@ -547,4 +551,4 @@ def _splice_numpy(region: np.ndarray, p: np.ndarray, q: np.ndarray, mat: np.ndar
     idx[0] = seg_src[0]
     idx[out_at[1:]] = seg_src[1:] - (seg_src[:-1] + seg_len[:-1]) + 1
     np.cumsum(idx, out=idx)
-    return src[idx].tobytes()
+    return src[cast(_Ints, idx)].tobytes()

@@ -52,7 +52,7 @@ import scipy.sparse as sp
 from scipy.optimize import linprog
 
 from solver.errors import OptionsError, SolverError
-from solver.lp import active_set, substitution
+from solver.lp import active_set, bandqp, substitution
 
 try:
     # The HiGHS bindings scipy's linprog itself calls (scipy >= 1.15). Calling them directly
@@ -219,6 +219,14 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
                 y = _without_loose_bounds(stage)
             if y is not None:
                 return _clip(y, stage)
+    if backend == "highs" and stage.weights is None:
+        assert stage.R is not None and stage.r is not None
+        # the banded interior-point method first (2x faster than Clarabel on the face passes'
+        # windows); anything it does not certify goes to Clarabel as before
+        y = bandqp.solve_lsq(stage.R, stage.r, stage.Aeq, stage.beq, stage.G, stage.h,
+                             stage.lb, stage.ub)  # fmt: skip
+        if y is not None:
+            return _clip(y, stage)
     return _solve_general(stage, backend)
 
 

@@ -1,0 +1,555 @@
+/* A primal-dual interior-point method for convex QPs whose normal-equation matrix is banded
+ * but for a few "hub" variables (module solver.lp._bandqp; solver.lp.bandqp prepares the data).
+ *
+ *     min 1/2 y^T P y + c^T y   s.t.   C y <= d       (every row of C has one or two entries)
+ *
+ * Variables 0 .. nb-1 form the band (every entry of P and of C^T C between two of them lies
+ * within bw of the diagonal); nb .. n-1 are the hubs. Each iteration forms
+ * M = P + C^T W C + delta I (W = z / s) as a lower band B, its hub columns E (nb x nh) and the
+ * hub block F (nh x nh), factors B by a band Cholesky and the Schur complement
+ * F - E^T B^-1 E densely, and solves by that, refined against M without delta.
+ * Mehrotra's predictor-corrector with one step length for primal and dual.
+ *
+ * solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, maxit, y) -> (status, iterations, gap, pres, dres)
+ *   pr, pc (p,) int64, pv (p,) float64: the lower triangle of P (pr >= pc), each entry once;
+ *   ci (m, 2) int64 (second column -1 where a row has one entry), cv (m, 2) float64, d (m,);
+ *   c (n,); y (n,) float64, written. status 0 = converged, 1 = iteration limit, 2 = a
+ *   factorization failed, 3 = the step length collapsed; the caller keeps y only for 0.
+ * The loop runs with the GIL released.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#if defined(__SSE2__)
+#include <xmmintrin.h>
+#endif
+
+typedef struct {
+    int64_t n, nb, nh, bw, m, p;
+    const int64_t *pr, *pc, *ci;
+    const double *pv, *cv, *d, *c;
+    double *band;  /* nb * (bw + 1): band[j * (bw + 1) + k] = M[j + k, j] */
+    double *E;     /* nb * nh, row-major: E[i * nh + h] = M[i, nb + h] */
+    double *F;     /* nh * nh, row-major */
+    double *X;     /* nb * nh: B^-1 E */
+    double *W;     /* m */
+    double *tmp;   /* n */
+    double *dinv;  /* nb: 1 / L[j, j] */
+    double delta;  /* added to a pivot that is not positive enough (dynamic regularization) */
+    double eps;    /* pivots below eps times their diagonal get delta */
+    double stat;   /* static regularization added to every diagonal entry */
+    int refine;
+} Sys;
+
+static void add_entry(Sys *S, int64_t i, int64_t j, double v)
+{
+    if (i < j) {
+        int64_t t = i;
+        i = j;
+        j = t;
+    }
+    if (i < S->nb) {
+        S->band[j * (S->bw + 1) + (i - j)] += v;
+    } else if (j < S->nb) {
+        S->E[j * S->nh + (i - S->nb)] += v;
+    } else {
+        S->F[(i - S->nb) * S->nh + (j - S->nb)] += v;
+        if (i != j) S->F[(j - S->nb) * S->nh + (i - S->nb)] += v;
+    }
+}
+
+static void assemble(Sys *S, double delta)
+{
+    int64_t nb = S->nb, nh = S->nh, bw = S->bw;
+    memset(S->band, 0, (size_t)(nb * (bw + 1)) * sizeof(double));
+    memset(S->E, 0, (size_t)(nb * nh) * sizeof(double));
+    memset(S->F, 0, (size_t)(nh * nh) * sizeof(double));
+    for (int64_t k = 0; k < S->p; k++) add_entry(S, S->pr[k], S->pc[k], S->pv[k]);
+    for (int64_t r = 0; r < S->m; r++) {
+        int64_t i = S->ci[2 * r], j = S->ci[2 * r + 1];
+        double a = S->cv[2 * r], b = S->cv[2 * r + 1], w = S->W[r];
+        add_entry(S, i, i, w * a * a);
+        if (j >= 0) {
+            add_entry(S, j, j, w * b * b);
+            add_entry(S, i, j, w * a * b);
+        }
+    }
+    for (int64_t j = 0; j < nb; j++) S->band[j * (bw + 1)] += delta;
+    for (int64_t h = 0; h < nh; h++) S->F[h * nh + h] += delta;
+}
+
+/* in place: band -> its Cholesky factor L (same layout), dinv = 1 / diag(L). A pivot that
+   elimination has left below eps times the matrix's own diagonal (a direction that only
+   rounding keeps positive) is replaced by delta times that diagonal: dynamic regularization,
+   whose error the refinement against M removes. 0 on success. */
+static int band_cholesky(double *A, double *dinv, int64_t nb, int64_t bw, double eps,
+                         double delta)
+{
+    int64_t ld = bw + 1;
+    for (int64_t j = 0; j < nb; j++) {
+        double *col = A + j * ld;
+        if (!isfinite(col[0])) return -1;
+        dinv[j] = col[0]; /* the diagonal before this column's own update is col[0] already */
+    }
+    for (int64_t j = 0; j < nb; j++) {
+        double *col = A + j * ld;
+        double diag = dinv[j];
+        double piv = col[0];
+        if (!(piv > eps * diag)) {
+            if (!(diag > 0.0)) return -1;
+            piv = delta * diag;
+        }
+        double l = sqrt(piv);
+        double li = 1.0 / l;
+        col[0] = l;
+        dinv[j] = li;
+        int64_t last = (j + bw < nb - 1) ? j + bw : nb - 1;
+        for (int64_t i = j + 1; i <= last; i++) col[i - j] *= li;
+        for (int64_t k = j + 1; k <= last; k++) {
+            double lkj = col[k - j];
+            double *ck = A + k * ld;
+            for (int64_t i = k; i <= last; i++) ck[i - k] -= col[i - j] * lkj;
+        }
+    }
+    return 0;
+}
+
+/* x <- L^-T L^-1 x */
+static void band_solve(const double *L, const double *dinv, int64_t nb, int64_t bw, double *x)
+{
+    int64_t ld = bw + 1;
+    for (int64_t j = 0; j < nb; j++) {
+        const double *col = L + j * ld;
+        double xj = x[j] * dinv[j];
+        x[j] = xj;
+        int64_t last = (j + bw < nb - 1) ? j + bw : nb - 1;
+        for (int64_t i = j + 1; i <= last; i++) x[i] -= col[i - j] * xj;
+    }
+    for (int64_t j = nb - 1; j >= 0; j--) {
+        const double *col = L + j * ld;
+        int64_t last = (j + bw < nb - 1) ? j + bw : nb - 1;
+        double s = x[j];
+        for (int64_t i = j + 1; i <= last; i++) s -= col[i - j] * x[i];
+        x[j] = s * dinv[j];
+    }
+}
+
+/* dense Cholesky of F (nh x nh, row-major, lower triangle used) in place; 0 on success */
+static int dense_cholesky(double *F, int64_t nh, double eps, double delta)
+{
+    for (int64_t j = 0; j < nh; j++) {
+        double diag = F[j * nh + j];
+        double s = diag;
+        for (int64_t k = 0; k < j; k++) s -= F[j * nh + k] * F[j * nh + k];
+        if (!isfinite(s) || !(diag > 0.0)) return -1;
+        if (!(s > eps * diag)) s = delta * diag;
+        double l = sqrt(s);
+        F[j * nh + j] = l;
+        for (int64_t i = j + 1; i < nh; i++) {
+            double t = F[i * nh + j];
+            for (int64_t k = 0; k < j; k++) t -= F[i * nh + k] * F[j * nh + k];
+            F[i * nh + j] = t / l;
+        }
+    }
+    return 0;
+}
+
+static void dense_solve(const double *F, int64_t nh, double *x)
+{
+    for (int64_t i = 0; i < nh; i++) {
+        double s = x[i];
+        for (int64_t k = 0; k < i; k++) s -= F[i * nh + k] * x[k];
+        x[i] = s / F[i * nh + i];
+    }
+    for (int64_t i = nh - 1; i >= 0; i--) {
+        double s = x[i];
+        for (int64_t k = i + 1; k < nh; k++) s -= F[k * nh + i] * x[k];
+        x[i] = s / F[i * nh + i];
+    }
+}
+
+/* factor M (assembled); 0 on success */
+static int factor(Sys *S)
+{
+    int64_t nb = S->nb, nh = S->nh;
+    if (band_cholesky(S->band, S->dinv, nb, S->bw, S->eps, S->delta) < 0) return -1;
+    if (nh == 0) return 0;
+    double *col = S->tmp;
+    for (int64_t h = 0; h < nh; h++) {
+        for (int64_t i = 0; i < nb; i++) col[i] = S->E[i * nh + h];
+        band_solve(S->band, S->dinv, nb, S->bw, col);
+        for (int64_t i = 0; i < nb; i++) S->X[i * nh + h] = col[i];
+    }
+    /* F <- F - E^T X */
+    for (int64_t a = 0; a < nh; a++)
+        for (int64_t b = 0; b <= a; b++) {
+            double s = 0.0;
+            for (int64_t i = 0; i < nb; i++) s += S->E[i * nh + a] * S->X[i * nh + b];
+            S->F[a * nh + b] -= s;
+            if (a != b) S->F[b * nh + a] -= s;
+        }
+    return dense_cholesky(S->F, nh, S->eps, S->delta);
+}
+
+static void solve_factored(Sys *S, double *x)
+{
+    int64_t nb = S->nb, nh = S->nh;
+    band_solve(S->band, S->dinv, nb, S->bw, x);
+    if (nh == 0) return;
+    double *xh = x + nb;
+    for (int64_t h = 0; h < nh; h++) {
+        double s = 0.0;
+        for (int64_t i = 0; i < nb; i++) s += S->E[i * nh + h] * x[i];
+        xh[h] -= s;
+    }
+    dense_solve(S->F, nh, xh);
+    for (int64_t i = 0; i < nb; i++) {
+        double s = 0.0;
+        for (int64_t h = 0; h < nh; h++) s += S->X[i * nh + h] * xh[h];
+        x[i] -= s;
+    }
+}
+
+/* out = P y (both triangles from the lower one) */
+static void p_times(const Sys *S, const double *y, double *out)
+{
+    memset(out, 0, (size_t)S->n * sizeof(double));
+    for (int64_t k = 0; k < S->p; k++) {
+        int64_t i = S->pr[k], j = S->pc[k];
+        out[i] += S->pv[k] * y[j];
+        if (i != j) out[j] += S->pv[k] * y[i];
+    }
+}
+
+static void c_times(const Sys *S, const double *y, double *out)
+{
+    for (int64_t r = 0; r < S->m; r++) {
+        int64_t i = S->ci[2 * r], j = S->ci[2 * r + 1];
+        double s = S->cv[2 * r] * y[i];
+        if (j >= 0) s += S->cv[2 * r + 1] * y[j];
+        out[r] = s;
+    }
+}
+
+/* out += C^T u */
+static void ct_times_add(const Sys *S, const double *u, double *out)
+{
+    for (int64_t r = 0; r < S->m; r++) {
+        int64_t i = S->ci[2 * r], j = S->ci[2 * r + 1];
+        out[i] += S->cv[2 * r] * u[r];
+        if (j >= 0) out[j] += S->cv[2 * r + 1] * u[r];
+    }
+}
+
+static double norm_inf(const double *v, int64_t n);
+
+/* x = M^-1 rhs, refined against M without delta: (P + C^T W C) x = rhs */
+static void kkt_solve(Sys *S, const double *rhs, double *x, double *work_n, double *work_m,
+                      int refine)
+{
+    int64_t n = S->n;
+    memcpy(x, rhs, (size_t)n * sizeof(double));
+    solve_factored(S, x);
+    double scale = norm_inf(rhs, n), last = INFINITY;
+    for (int it = 0; it < refine; it++) {
+        p_times(S, x, work_n);
+        c_times(S, x, work_m);
+        for (int64_t r = 0; r < S->m; r++) work_m[r] *= S->W[r];
+        ct_times_add(S, work_m, work_n);
+        double big = 0.0;
+        for (int64_t i = 0; i < n; i++) {
+            work_n[i] = rhs[i] - work_n[i];
+            if (fabs(work_n[i]) > big) big = fabs(work_n[i]);
+        }
+        /* refined while it gains: to rounding of the right-hand side */
+        if (big <= 1e-15 * scale || big >= 0.5 * last) break;
+        last = big;
+        solve_factored(S, work_n);
+        for (int64_t i = 0; i < n; i++) x[i] += work_n[i];
+    }
+}
+
+static double max_step(const double *v, const double *dv, int64_t m)
+{
+    double a = 1.0;
+    for (int64_t i = 0; i < m; i++)
+        if (dv[i] < 0.0) {
+            double t = -v[i] / dv[i];
+            if (t < a) a = t;
+        }
+    return a;
+}
+
+static double norm_inf(const double *v, int64_t n)
+{
+    double b = 0.0;
+    for (int64_t i = 0; i < n; i++)
+        if (fabs(v[i]) > b) b = fabs(v[i]);
+    return b;
+}
+
+typedef struct {
+    int status, iterations;
+    double gap, pres, dres;
+} Outcome;
+
+static Outcome run(Sys *S, double tol, int maxit, double *y)
+{
+    Outcome out = {2, 0, 0.0, 0.0, 0.0};
+    int64_t n = S->n, m = S->m;
+    double *buf = calloc((size_t)(8 * m + 7 * n), sizeof(double));
+    if (!buf) return out;
+    double *s = buf, *z = s + m, *rp = z + m, *ds = rp + m, *dz = ds + m, *rc = dz + m,
+           *wm = rc + m, *wm2 = wm + m;
+    double *rd = wm2 + m, *dy = rd + n, *r1 = dy + n, *wn = r1 + n, *wn2 = wn + n, *py = wn2 + n,
+           *ysave = py + n;
+    const double delta = S->stat;
+    const int refine = S->refine;
+    double nd = 1.0 + norm_inf(S->d, m), nc = 1.0 + norm_inf(S->c, n);
+
+    /* start: (P + C^T C) y = -c + C^T d, then slacks shifted positive, duals 1 */
+    for (int64_t r = 0; r < m; r++) S->W[r] = 1.0;
+    assemble(S, delta);
+    if (factor(S) < 0) goto done;
+    for (int64_t i = 0; i < n; i++) r1[i] = -S->c[i];
+    ct_times_add(S, S->d, r1);
+    kkt_solve(S, r1, y, wn, wm, refine);
+    c_times(S, y, s);
+    double smin = INFINITY;
+    for (int64_t r = 0; r < m; r++) {
+        s[r] = S->d[r] - s[r];
+        if (s[r] < smin) smin = s[r];
+    }
+    double shift = smin <= 0.0 ? 1.0 - smin : 0.0;
+    for (int64_t r = 0; r < m; r++) {
+        s[r] += shift;
+        if (s[r] < 1.0) s[r] = 1.0;
+        z[r] = 1.0;
+    }
+    Outcome kept = out;
+    int accepted = 0, extra = 0;
+    for (int it = 0; it <= maxit; it++) {
+        out.iterations = it;
+        /* rd = P y + c + C^T z;  rp = C y + s - d */
+        p_times(S, y, py);
+        /* residuals relative to the largest term they sum (as Clarabel scales them) */
+        memset(wn2, 0, (size_t)n * sizeof(double));
+        ct_times_add(S, z, wn2);
+        double sc = norm_inf(py, n), sz = norm_inf(wn2, n);
+        for (int64_t i = 0; i < n; i++) rd[i] = py[i] + S->c[i] + wn2[i];
+        c_times(S, y, rp);
+        double scy = norm_inf(rp, m);
+        nc = 1.0 + (sc > sz ? sc : sz) + norm_inf(S->c, n);
+        nd = 1.0 + scy + norm_inf(S->d, m);
+        double gap = 0.0;
+        for (int64_t r = 0; r < m; r++) {
+            rp[r] += s[r] - S->d[r];
+            gap += s[r] * z[r];
+        }
+        double pres = norm_inf(rp, m), dres = norm_inf(rd, n);
+        out.gap = gap;
+        out.pres = pres;
+        out.dres = dres;
+        if (pres <= tol * nd && dres <= tol * nc) {
+            if (gap <= tol * 1e-2) {
+                out.status = 0;
+                break;
+            }
+            /* within the tolerances: kept, and a few more iterations tried for a smaller gap;
+               whatever ends them (a collapsed step, a failed factorization) returns this one */
+            if (gap <= tol) {
+                if (!accepted || gap < kept.gap) {
+                    memcpy(ysave, y, (size_t)n * sizeof(double));
+                    kept = out;
+                    kept.status = 0;
+                    accepted = 1;
+                }
+                if (++extra > 3) break;
+            }
+        }
+        if (it == maxit) {
+            out.status = 1;
+            break;
+        }
+        double mu = gap / (double)m;
+        for (int64_t r = 0; r < m; r++) S->W[r] = z[r] / s[r];
+        assemble(S, delta);
+        if (factor(S) < 0) {
+            out.status = 2;
+            break;
+        }
+        double alpha = 1.0, sigma = 0.0;
+        for (int pass = 0; pass < 2; pass++) {
+            /* rc = s z (predictor) or s z + ds dz - sigma mu (corrector) */
+            for (int64_t r = 0; r < m; r++)
+                rc[r] = pass == 0 ? s[r] * z[r] : s[r] * z[r] + ds[r] * dz[r] - sigma * mu;
+            /* r1 = -rd - C^T ((z rp - rc) / s) */
+            for (int64_t r = 0; r < m; r++) wm2[r] = -(z[r] * rp[r] - rc[r]) / s[r];
+            for (int64_t i = 0; i < n; i++) r1[i] = -rd[i];
+            ct_times_add(S, wm2, r1);
+            kkt_solve(S, r1, dy, wn, wm, refine);
+            c_times(S, dy, ds);
+            for (int64_t r = 0; r < m; r++) {
+                ds[r] = -rp[r] - ds[r];
+                dz[r] = (-rc[r] - z[r] * ds[r]) / s[r];
+            }
+            double as = max_step(s, ds, m), az = max_step(z, dz, m);
+            alpha = as < az ? as : az;
+            if (pass == 0) {
+                double mu_aff = 0.0;
+                for (int64_t r = 0; r < m; r++)
+                    mu_aff += (s[r] + alpha * ds[r]) * (z[r] + alpha * dz[r]);
+                mu_aff /= (double)m;
+                double ratio = mu_aff / mu;
+                sigma = ratio * ratio * ratio;
+            }
+        }
+        alpha = 0.99 * alpha;
+        if (alpha > 1.0) alpha = 1.0;
+        if (alpha < 1e-10) {
+            out.status = 3;
+            break;
+        }
+        for (int64_t i = 0; i < n; i++) y[i] += alpha * dy[i];
+        for (int64_t r = 0; r < m; r++) {
+            s[r] += alpha * ds[r];
+            z[r] += alpha * dz[r];
+        }
+    }
+    if (accepted && (out.status != 0 || kept.gap < out.gap)) {
+        memcpy(y, ysave, (size_t)n * sizeof(double));
+        out = kept;
+    }
+done:
+    free(buf);
+    return out;
+}
+
+static int get(PyObject *o, Py_buffer *v, const char *name, char kind, int ndim, int writable)
+{
+    if (PyObject_GetBuffer(o, v, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return -1;
+    const char *f = v->format ? v->format : "B";
+    int ok = v->ndim == ndim && v->itemsize == 8;
+    if (ok && kind == 'f') ok = strcmp(f, "d") == 0;
+    if (ok && kind == 'i') ok = strcmp(f, "l") == 0 || strcmp(f, "q") == 0;
+    if (!ok) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a C-contiguous %d-D %s array", name, ndim,
+                     kind == 'f' ? "float64" : "int64");
+        PyBuffer_Release(v);
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *solve(PyObject *self, PyObject *args)
+{
+    PyObject *o[8];
+    long long nb, bw;
+    double tol, eps, dyn, stat;
+    int maxit, refine;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOLLdiOdddi", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &nb, &bw, &tol, &maxit, &o[7], &eps, &dyn, &stat, &refine))
+        return NULL;
+    static const char *names[8] = {"pr", "pc", "pv", "ci", "cv", "d", "c", "y"};
+    static const char kinds[8] = {'i', 'i', 'f', 'i', 'f', 'f', 'f', 'f'};
+    static const int ndims[8] = {1, 1, 1, 2, 2, 1, 1, 1};
+    Py_buffer v[8];
+    int got = 0;
+    PyObject *result = NULL;
+    for (; got < 8; got++)
+        if (get(o[got], &v[got], names[got], kinds[got], ndims[got], got == 7) < 0) goto done;
+    Sys S;
+    memset(&S, 0, sizeof S);
+    S.n = v[6].shape[0];
+    S.m = v[5].shape[0];
+    S.p = v[0].shape[0];
+    S.nb = nb;
+    S.bw = bw;
+    S.nh = S.n - nb;
+    if (nb < 0 || nb > S.n || bw < 0 || v[1].shape[0] != S.p || v[2].shape[0] != S.p ||
+        v[3].shape[0] != S.m || v[3].shape[1] != 2 || v[4].shape[0] != S.m ||
+        v[4].shape[1] != 2 || v[7].shape[0] != S.n || S.m == 0) {
+        PyErr_SetString(PyExc_ValueError, "inconsistent shapes");
+        goto done;
+    }
+    S.pr = v[0].buf;
+    S.pc = v[1].buf;
+    S.pv = v[2].buf;
+    S.ci = v[3].buf;
+    S.cv = v[4].buf;
+    S.d = v[5].buf;
+    S.c = v[6].buf;
+    /* every index in range, and every band entry within bw: else the assembly would write
+       outside its arrays */
+    for (int64_t k = 0; k < S.p; k++) {
+        int64_t i = S.pr[k], j = S.pc[k];
+        if (i < 0 || j < 0 || i >= S.n || j >= S.n || i < j || (i < nb && i - j > bw)) {
+            PyErr_SetString(PyExc_ValueError, "P entry outside the lower band or range");
+            goto done;
+        }
+    }
+    for (int64_t r = 0; r < S.m; r++) {
+        int64_t i = S.ci[2 * r], j = S.ci[2 * r + 1];
+        int64_t lo = i < j ? i : j, hi = i < j ? j : i;
+        if (i < 0 || i >= S.n || j < -1 || j >= S.n || j == i ||
+            (j >= 0 && hi < nb && hi - lo > bw)) {
+            PyErr_SetString(PyExc_ValueError, "C row outside the band or range");
+            goto done;
+        }
+    }
+    size_t need = (size_t)(nb * (bw + 1) + 2 * nb * S.nh + S.nh * S.nh + S.m + S.n + nb);
+    double *mem = calloc(need, sizeof(double));
+    if (!mem) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    S.band = mem;
+    S.E = S.band + nb * (bw + 1);
+    S.X = S.E + nb * S.nh;
+    S.F = S.X + nb * S.nh;
+    S.W = S.F + S.nh * S.nh;
+    S.tmp = S.W + S.m;
+    S.dinv = S.tmp + S.n;
+    S.eps = eps;
+    S.delta = dyn;
+    S.stat = stat;
+    S.refine = refine;
+    Outcome res;
+    double *y = v[7].buf;
+    Py_BEGIN_ALLOW_THREADS
+#if defined(__SSE2__)
+    /* values that decay along the band (B^-1 E, the solves) reach the subnormal range, where
+       every operation costs ~100 cycles: flushed to zero here, restored after */
+    unsigned int csr = _mm_getcsr();
+    _mm_setcsr(csr | 0x8040);
+#endif
+    res = run(&S, tol, maxit, y);
+#if defined(__SSE2__)
+    _mm_setcsr(csr);
+#endif
+    Py_END_ALLOW_THREADS
+    free(mem);
+    result = Py_BuildValue("iiddd", res.status, res.iterations, res.gap, res.pres, res.dres);
+done:
+    for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);
+    return result;
+}
+
+static PyMethodDef bandqp_methods[] = {
+    {"solve", solve, METH_VARARGS,
+     "solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, maxit, y) -> (status, iterations, gap, "
+     "pres, dres): interior-point QP with a banded normal matrix (GIL released)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef bandqp_module = {
+    PyModuleDef_HEAD_INIT, "_bandqp", "Interior-point QP on banded normal equations.", -1,
+    bandqp_methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__bandqp(void) { return PyModule_Create(&bandqp_module); }

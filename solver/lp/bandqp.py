@@ -1,0 +1,205 @@
+"""Least-squares stages on a banded interior-point method (`_bandqp`), before Clarabel.
+
+A window's phase 1 after `chains.reduce_chains` is
+
+    min ||R x - r||^2   s.t.   H x = 0 (holds: x_j = x_i),   G x <= h,   lb <= x <= ub
+
+where every row of H and G links two variables and R links the few costed variables of one
+point. Numbered along the path, the normal-equation matrix R^T R + G^T W G of an interior-point
+method is then banded (width ~6 on the face passes) but for a few variables: a hold chain
+merged into one variable (a drilling section's rotary holds) or a rule over a long eliminated
+stretch. Those become "hubs", solved by their Schur complement. An iteration then costs a band
+Cholesky instead of Clarabel's sparse LDL of the whole KKT system (the face passes' windows:
+15.7 ms per stage on Clarabel).
+
+`solve_lsq(stage)` returns the minimizer, or None whenever it does not apply or does not
+certify its answer (another structure, too many hubs, a pinned or crossed bound, no
+convergence, a constraint violated beyond 1e-9 in the stage's own rows): the caller then solves
+the stage on Clarabel as before, which also decides infeasibility. It never answers
+"infeasible" itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from solver.lp import _bandqp  # type: ignore[attr-defined]
+
+# False: every stage goes to Clarabel (comparisons)
+ENABLED = True
+# Band half-width the hubs are chosen for, and the most hubs (each costs a band solve per
+# factorization and a row of the dense Schur complement).
+BAND = 8
+MAX_HUBS = 24
+# at most this many entries in the hubs' dense columns (B^-1 E and E: 2 x 8 bytes each)
+MAX_HUB_ENTRIES = 2_000_000
+TOL = 1e-12
+MAX_ITER = 80
+EPS = 1e-13
+DELTA = 1e-10
+REFINE = 0
+# The answer is taken only if it meets every row of the stage to this (absolute, the rows'
+# units), as Clarabel's AlmostSolved is.
+FEAS_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Banded:
+    """The stage in the merged, permuted variables y (x = y[group]) of `_bandqp.solve`."""
+
+    group: np.ndarray  # (v,) int64: the y of each x, permuted
+    pr: np.ndarray
+    pc: np.ndarray
+    pv: np.ndarray
+    ci: np.ndarray  # (m, 2) int64
+    cv: np.ndarray  # (m, 2)
+    d: np.ndarray
+    c: np.ndarray
+    nb: int
+    bw: int
+
+
+def prepare(R: sp.csr_matrix, r: np.ndarray, H: sp.csr_matrix, g: np.ndarray,
+            G: sp.csr_matrix, h: np.ndarray, lb: np.ndarray,
+            ub: np.ndarray) -> Banded | None:  # fmt: skip
+    """The banded data of the stage, or None when its structure is another one."""
+    v = lb.size
+    H = H.tocsr()
+    G = G.tocsr()
+    if H.shape[0]:
+        if np.any(np.diff(H.indptr) != 2) or np.any(g != 0):
+            return None
+        hv = H.data.reshape(-1, 2)
+        if np.any(hv[:, 0] != -hv[:, 1]) or np.any(hv[:, 0] == 0):
+            return None
+        hi = H.indices.reshape(-1, 2)
+        link = sp.coo_matrix((np.ones(hi.shape[0]), (hi[:, 0], hi[:, 1])), shape=(v, v))
+        _, label = connected_components(link, directed=False)
+    else:
+        label = np.arange(v)
+    # groups numbered by their first variable: the path order
+    first = np.full(label.max() + 1, v, dtype=np.int64)
+    np.minimum.at(first, label, np.arange(v))
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    group = rank[label]  # (v,) the y of each x, in path order
+    ny = order.size
+    # bounds per group: the tightest of its members
+    ylb = np.full(ny, -np.inf)
+    yub = np.full(ny, np.inf)
+    np.maximum.at(ylb, group, lb)
+    np.minimum.at(yub, group, ub)
+    if np.any(ylb >= yub):
+        return None  # pinned or crossed: left to Clarabel
+    # inequality rows in y
+    gcount = np.diff(G.indptr)
+    if np.any(gcount > 2) or np.any(gcount == 0):
+        return None
+    gi = np.full((G.shape[0], 2), -1, dtype=np.int64)
+    gv = np.zeros((G.shape[0], 2))
+    rows = np.repeat(np.arange(G.shape[0]), gcount)
+    slot = np.arange(G.indices.size) - G.indptr[rows]
+    gi[rows, slot] = group[G.indices]
+    gv[rows, slot] = G.data
+    same = gi[:, 1] == gi[:, 0]  # both members merged into one group
+    gv[same, 0] += gv[same, 1]
+    gv[same, 1] = 0.0
+    gi[same, 1] = -1
+    gh = h.astype(float, copy=True)
+    const = gv[:, 0] == 0.0
+    if np.any(const):
+        if np.any(gh[const] < 0.0):
+            return None  # 0 <= h broken: Clarabel decides
+        keep = ~const
+        gi, gv, gh = gi[keep], gv[keep], gh[keep]
+    up = np.flatnonzero(np.isfinite(yub))
+    lo = np.flatnonzero(np.isfinite(ylb))
+    ci = np.concatenate([gi, np.stack([up, np.full(up.size, -1)], axis=1),
+                         np.stack([lo, np.full(lo.size, -1)], axis=1)])  # fmt: skip
+    cv = np.concatenate([gv, np.stack([np.ones(up.size), np.zeros(up.size)], axis=1),
+                         np.stack([-np.ones(lo.size), np.zeros(lo.size)], axis=1)])  # fmt: skip
+    d = np.concatenate([gh, yub[up], -ylb[lo]])
+    if d.size == 0:
+        return None
+    # objective in y: 2 Ry^T Ry, -2 Ry^T r
+    R = R.tocsr()
+    # copies: sum_duplicates works in place, and R is the caller's
+    Ry = sp.csr_matrix((R.data.copy(), group[R.indices], R.indptr.copy()),
+                       shape=(R.shape[0], ny))  # fmt: skip
+    Ry.sum_duplicates()
+    P = (2.0 * (Ry.T @ Ry)).tocoo()
+    c = -2.0 * (Ry.T @ r)
+    # hubs: variables that couple beyond the band, most such couplings first
+    two = ci[:, 1] >= 0
+    pi = np.concatenate([P.row, ci[two, 0]])
+    pj = np.concatenate([P.col, ci[two, 1]])
+    hub = np.zeros(ny, dtype=bool)
+    while True:
+        far = (np.abs(pi - pj) > BAND) & ~hub[pi] & ~hub[pj]
+        if not far.any():
+            break
+        if hub.sum() >= MAX_HUBS:
+            return None
+        count = np.bincount(np.concatenate([pi[far], pj[far]]), minlength=ny)
+        hub[np.argmax(count)] = True
+    if hub.sum() * ny > MAX_HUB_ENTRIES:
+        return None  # the hubs' dense columns would take too much memory
+    near = ~hub[pi] & ~hub[pj]
+    bw = int(np.max(np.abs(pi[near] - pj[near]), initial=0))
+    # band variables first, in path order, then the hubs
+    perm = np.empty(ny, dtype=np.int64)
+    nb = int(ny - hub.sum())
+    perm[~hub] = np.arange(nb)
+    perm[hub] = nb + np.arange(ny - nb)
+    lower = P.row >= P.col
+    pr, pc = perm[P.row[lower]], perm[P.col[lower]]
+    swap = pr < pc
+    pr, pc = np.where(swap, pc, pr), np.where(swap, pr, pc)
+    ci = np.where(ci >= 0, perm[np.maximum(ci, 0)], -1)
+    # the objective scaled to a largest entry of 1 (the minimizer is the same): with P's
+    # entries at 1e4 against the rules' 1, the method diverged on 8 of 40 random chain stages
+    scale = float(np.max(np.abs(P.data), initial=0.0))
+    if not (scale > 0.0 and np.isfinite(scale)):
+        return None
+    cy = np.empty(ny)
+    cy[perm] = c / scale
+    return Banded(perm[group], np.ascontiguousarray(pr, dtype=np.int64),
+                  np.ascontiguousarray(pc, dtype=np.int64),
+                  np.ascontiguousarray(P.data[lower] / scale),
+                  np.ascontiguousarray(ci, dtype=np.int64), np.ascontiguousarray(cv),
+                  np.ascontiguousarray(d), cy, nb, bw)  # fmt: skip
+
+
+def solve_banded(b: Banded) -> tuple[np.ndarray | None, int]:
+    """y of the banded problem, or None unless the method converged; and its iterations."""
+    y = np.zeros(b.c.size)
+    status, iterations, _, _, _ = _bandqp.solve(b.pr, b.pc, b.pv, b.ci, b.cv, b.d, b.c, b.nb,
+                                                b.bw, TOL, MAX_ITER, y, EPS, DELTA, 0.0,
+                                                REFINE)  # fmt: skip
+    return (y if status == 0 else None), iterations
+
+
+def solve_lsq(R: sp.csr_matrix, r: np.ndarray, H: sp.csr_matrix, g: np.ndarray,
+              G: sp.csr_matrix, h: np.ndarray, lb: np.ndarray,
+              ub: np.ndarray) -> np.ndarray | None:  # fmt: skip
+    """min ||R x - r||^2 s.t. H x = g, G x <= h, lb <= x <= ub: x (v,), or None (see the
+    module docstring)."""
+    if not ENABLED:
+        return None
+    b = prepare(R, r, H, g, G, h, lb, ub)
+    if b is None:
+        return None
+    y, _ = solve_banded(b)
+    if y is None or not np.all(np.isfinite(y)):
+        return None
+    x = y[b.group]
+    viol = max(float(np.max(G @ x - h, initial=0.0)), float(np.max(lb - x, initial=0.0)),
+               float(np.max(x - ub, initial=0.0)))  # fmt: skip
+    if H.shape[0]:
+        viol = max(viol, float(np.max(np.abs(H @ x - g))))
+    return x if viol <= FEAS_TOL else None
