@@ -10,7 +10,9 @@
  * F - E^T B^-1 E densely, and solves by that, refined against M without delta.
  * Mehrotra's predictor-corrector with one step length for primal and dual.
  *
- * solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, maxit, y) -> (status, iterations, gap, pres, dres)
+ * solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, gtol, fconst, maxit, y, eps, delta, stat,
+ *       refine)
+ *     -> (status, iterations, gap, pres, dres)
  *   pr, pc (p,) int64, pv (p,) float64: the lower triangle of P (pr >= pc), each entry once;
  *   ci (m, 2) int64 (second column -1 where a row has one entry), cv (m, 2) float64, d (m,);
  *   c (n,); y (n,) float64, written. status 0 = converged, 1 = iteration limit, 2 = a
@@ -41,6 +43,8 @@ typedef struct {
     double delta;  /* added to a pivot that is not positive enough (dynamic regularization) */
     double eps;    /* pivots below eps times their diagonal get delta */
     double stat;   /* static regularization added to every diagonal entry */
+    double gtol;   /* the gap's tolerance (absolute, in the objective's units as given) */
+    double fconst; /* the objective's constant term */
     int refine;
 } Sys;
 
@@ -81,18 +85,16 @@ static void assemble(Sys *S, double delta)
     for (int64_t h = 0; h < nh; h++) S->F[h * nh + h] += delta;
 }
 
-/* in place: band -> its Cholesky factor L (same layout), dinv = 1 / diag(L). A pivot that
-   elimination has left below eps times the matrix's own diagonal (a direction that only
-   rounding keeps positive) is replaced by delta times that diagonal: dynamic regularization,
-   whose error the refinement against M removes. 0 on success. */
-static int band_cholesky(double *A, double *dinv, int64_t nb, int64_t bw, double eps,
-                         double delta)
+/* in place: band -> L D L^T, L unit lower (its strict part in the band's places), the
+   reciprocal pivots in dinv. A pivot that elimination has left below eps times the matrix's
+   own diagonal (a direction only rounding keeps positive) becomes delta times that diagonal:
+   dynamic regularization, whose error the refinement against M removes. 0 on success. */
+static int band_ldl(double *A, double *dinv, int64_t nb, int64_t bw, double eps, double delta)
 {
     int64_t ld = bw + 1;
     for (int64_t j = 0; j < nb; j++) {
-        double *col = A + j * ld;
-        if (!isfinite(col[0])) return -1;
-        dinv[j] = col[0]; /* the diagonal before this column's own update is col[0] already */
+        if (!isfinite(A[j * ld])) return -1;
+        dinv[j] = A[j * ld]; /* the diagonal before elimination, for the pivot test */
     }
     for (int64_t j = 0; j < nb; j++) {
         double *col = A + j * ld;
@@ -102,38 +104,59 @@ static int band_cholesky(double *A, double *dinv, int64_t nb, int64_t bw, double
             if (!(diag > 0.0)) return -1;
             piv = delta * diag;
         }
-        double l = sqrt(piv);
-        double li = 1.0 / l;
-        col[0] = l;
-        dinv[j] = li;
+        double pinv = 1.0 / piv;
+        col[0] = piv;
+        dinv[j] = pinv;
         int64_t last = (j + bw < nb - 1) ? j + bw : nb - 1;
-        for (int64_t i = j + 1; i <= last; i++) col[i - j] *= li;
+        /* col holds A[i, j]; the update uses A[i, j] A[k, j] / piv, then col becomes L */
         for (int64_t k = j + 1; k <= last; k++) {
-            double lkj = col[k - j];
+            double akj = col[k - j] * pinv;
             double *ck = A + k * ld;
-            for (int64_t i = k; i <= last; i++) ck[i - k] -= col[i - j] * lkj;
+            for (int64_t i = k; i <= last; i++) ck[i - k] -= col[i - j] * akj;
         }
+        for (int64_t i = j + 1; i <= last; i++) col[i - j] *= pinv;
     }
     return 0;
 }
 
-/* x <- L^-T L^-1 x */
-static void band_solve(const double *L, const double *dinv, int64_t nb, int64_t bw, double *x)
+/* x <- L^-1 x (unit L), row by row: each row's terms are independent but for the last */
+static void band_forward(const double *L, int64_t nb, int64_t bw, double *x)
 {
     int64_t ld = bw + 1;
-    for (int64_t j = 0; j < nb; j++) {
-        const double *col = L + j * ld;
-        double xj = x[j] * dinv[j];
-        x[j] = xj;
-        int64_t last = (j + bw < nb - 1) ? j + bw : nb - 1;
-        for (int64_t i = j + 1; i <= last; i++) x[i] -= col[i - j] * xj;
+    for (int64_t i = 1; i < nb; i++) {
+        int64_t first = i - bw > 0 ? i - bw : 0;
+        double s = 0.0;
+        for (int64_t k = first; k < i; k++) s += L[k * ld + (i - k)] * x[k];
+        x[i] -= s;
     }
-    for (int64_t j = nb - 1; j >= 0; j--) {
+}
+
+/* x <- L^-T x (unit L) */
+static void band_backward(const double *L, int64_t nb, int64_t bw, double *x)
+{
+    int64_t ld = bw + 1;
+    for (int64_t j = nb - 2; j >= 0; j--) {
         const double *col = L + j * ld;
         int64_t last = (j + bw < nb - 1) ? j + bw : nb - 1;
-        double s = x[j];
-        for (int64_t i = j + 1; i <= last; i++) s -= col[i - j] * x[i];
-        x[j] = s * dinv[j];
+        double s = 0.0;
+        for (int64_t i = j + 1; i <= last; i++) s += col[i - j] * x[i];
+        x[j] -= s;
+    }
+}
+
+/* Y <- L^-1 Y for nh columns at once (row-major nb x nh): independent chains side by side */
+static void band_forward_many(const double *L, int64_t nb, int64_t bw, double *Y, int64_t nh)
+{
+    int64_t ld = bw + 1;
+    for (int64_t i = 1; i < nb; i++) {
+        int64_t first = i - bw > 0 ? i - bw : 0;
+        double *yi = Y + i * nh;
+        for (int64_t k = first; k < i; k++) {
+            double l = L[k * ld + (i - k)];
+            if (l == 0.0) continue;
+            const double *yk = Y + k * nh;
+            for (int64_t h = 0; h < nh; h++) yi[h] -= l * yk[h];
+        }
     }
 }
 
@@ -171,46 +194,47 @@ static void dense_solve(const double *F, int64_t nh, double *x)
     }
 }
 
-/* factor M (assembled); 0 on success */
+/* factor M (assembled): B = L D L^T, Y = L^-1 E, and the Schur complement
+   F - Y^T D^-1 Y by its Cholesky factor; 0 on success */
 static int factor(Sys *S)
 {
     int64_t nb = S->nb, nh = S->nh;
-    if (band_cholesky(S->band, S->dinv, nb, S->bw, S->eps, S->delta) < 0) return -1;
+    if (band_ldl(S->band, S->dinv, nb, S->bw, S->eps, S->delta) < 0) return -1;
     if (nh == 0) return 0;
-    double *col = S->tmp;
-    for (int64_t h = 0; h < nh; h++) {
-        for (int64_t i = 0; i < nb; i++) col[i] = S->E[i * nh + h];
-        band_solve(S->band, S->dinv, nb, S->bw, col);
-        for (int64_t i = 0; i < nb; i++) S->X[i * nh + h] = col[i];
-    }
-    /* F <- F - E^T X */
+    memcpy(S->X, S->E, (size_t)(nb * nh) * sizeof(double));
+    band_forward_many(S->band, nb, S->bw, S->X, nh);
     for (int64_t a = 0; a < nh; a++)
         for (int64_t b = 0; b <= a; b++) {
             double s = 0.0;
-            for (int64_t i = 0; i < nb; i++) s += S->E[i * nh + a] * S->X[i * nh + b];
+            for (int64_t i = 0; i < nb; i++) s += S->X[i * nh + a] * S->dinv[i] * S->X[i * nh + b];
             S->F[a * nh + b] -= s;
             if (a != b) S->F[b * nh + a] -= s;
         }
     return dense_cholesky(S->F, nh, S->eps, S->delta);
 }
 
+/* x <- M^-1 x by the factors of `factor` */
 static void solve_factored(Sys *S, double *x)
 {
     int64_t nb = S->nb, nh = S->nh;
-    band_solve(S->band, S->dinv, nb, S->bw, x);
-    if (nh == 0) return;
+    const double *Y = S->X, *dinv = S->dinv;
+    band_forward(S->band, nb, S->bw, x);
     double *xh = x + nb;
-    for (int64_t h = 0; h < nh; h++) {
-        double s = 0.0;
-        for (int64_t i = 0; i < nb; i++) s += S->E[i * nh + h] * x[i];
-        xh[h] -= s;
+    if (nh > 0) {
+        for (int64_t i = 0; i < nb; i++) {
+            double ui = x[i] * dinv[i];
+            for (int64_t h = 0; h < nh; h++) xh[h] -= Y[i * nh + h] * ui;
+        }
+        dense_solve(S->F, nh, xh);
+        for (int64_t i = 0; i < nb; i++) {
+            double s = 0.0;
+            for (int64_t h = 0; h < nh; h++) s += Y[i * nh + h] * xh[h];
+            x[i] = (x[i] - s) * dinv[i];
+        }
+    } else {
+        for (int64_t i = 0; i < nb; i++) x[i] *= dinv[i];
     }
-    dense_solve(S->F, nh, xh);
-    for (int64_t i = 0; i < nb; i++) {
-        double s = 0.0;
-        for (int64_t h = 0; h < nh; h++) s += S->X[i * nh + h] * xh[h];
-        x[i] -= s;
-    }
+    band_backward(S->band, nb, S->bw, x);
 }
 
 /* out = P y (both triangles from the lower one) */
@@ -353,14 +377,19 @@ static Outcome run(Sys *S, double tol, int maxit, double *y)
         out.gap = gap;
         out.pres = pres;
         out.dres = dres;
+        /* the gap absolute, or relative to the objective with its constant (r^T r for a
+           least-squares stage): Clarabel's two tests */
+        double fobj = S->fconst;
+        for (int64_t i = 0; i < n; i++) fobj += (0.5 * py[i] + S->c[i]) * y[i];
+        double gap_tol = tol * fobj > S->gtol ? tol * fobj : S->gtol;
         if (pres <= tol * nd && dres <= tol * nc) {
-            if (gap <= tol * 1e-2) {
+            if (gap <= gap_tol * 1e-2) {
                 out.status = 0;
                 break;
             }
             /* within the tolerances: kept, and a few more iterations tried for a smaller gap;
                whatever ends them (a collapsed step, a failed factorization) returns this one */
-            if (gap <= tol) {
+            if (gap <= gap_tol) {
                 if (!accepted || gap < kept.gap) {
                     memcpy(ysave, y, (size_t)n * sizeof(double));
                     kept = out;
@@ -382,10 +411,17 @@ static Outcome run(Sys *S, double tol, int maxit, double *y)
             break;
         }
         double alpha = 1.0, sigma = 0.0;
-        for (int pass = 0; pass < 2; pass++) {
-            /* rc = s z (predictor) or s z + ds dz - sigma mu (corrector) */
+        for (int pass = 0; pass < 3; pass++) {
+            /* rc = s z (predictor), s z + ds dz - sigma mu (corrector), or, where the
+               corrector's step is short, s z - sigma mu with at least half centering */
+            if (pass == 2) {
+                if (alpha >= 0.1) break;
+                if (sigma < 0.5) sigma = 0.5;
+            }
             for (int64_t r = 0; r < m; r++)
-                rc[r] = pass == 0 ? s[r] * z[r] : s[r] * z[r] + ds[r] * dz[r] - sigma * mu;
+                rc[r] = pass == 0   ? s[r] * z[r]
+                        : pass == 1 ? s[r] * z[r] + ds[r] * dz[r] - sigma * mu
+                                    : s[r] * z[r] - sigma * mu;
             /* r1 = -rd - C^T ((z rp - rc) / s) */
             for (int64_t r = 0; r < m; r++) wm2[r] = -(z[r] * rp[r] - rc[r]) / s[r];
             for (int64_t i = 0; i < n; i++) r1[i] = -rd[i];
@@ -449,11 +485,12 @@ static PyObject *solve(PyObject *self, PyObject *args)
 {
     PyObject *o[8];
     long long nb, bw;
-    double tol, eps, dyn, stat;
+    double tol, gtol, fconst, eps, dyn, stat;
     int maxit, refine;
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOOOLLdiOdddi", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
-                          &o[6], &nb, &bw, &tol, &maxit, &o[7], &eps, &dyn, &stat, &refine))
+    if (!PyArg_ParseTuple(args, "OOOOOOOLLdddiOdddi", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &nb, &bw, &tol, &gtol, &fconst, &maxit, &o[7], &eps, &dyn,
+                          &stat, &refine))
         return NULL;
     static const char *names[8] = {"pr", "pc", "pv", "ci", "cv", "d", "c", "y"};
     static const char kinds[8] = {'i', 'i', 'f', 'i', 'f', 'f', 'f', 'f'};
@@ -518,6 +555,8 @@ static PyObject *solve(PyObject *self, PyObject *args)
     S.eps = eps;
     S.delta = dyn;
     S.stat = stat;
+    S.gtol = gtol;
+    S.fconst = fconst;
     S.refine = refine;
     Outcome res;
     double *y = v[7].buf;

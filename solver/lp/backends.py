@@ -26,7 +26,9 @@ Backends:
   epigraph rows; the same optimal value, possibly another vertex of a degenerate optimal face).
   Where those bindings are missing, through linprog itself.
   HiGHS' QP solver is not used for the LSQ stage (phase 1 of the relaxed problem): that stage
-  falls back to Clarabel, documented here and in the README of the layer.
+  goes to `bandqp` (a banded interior-point method for stages whose rows link two variables,
+  2x faster than Clarabel on the face passes' windows) and, where that does not apply or does
+  not certify its answer, to Clarabel; documented here and in the README of the layer.
 * "cvxpy": the readable reference formulation written natively in cvxpy
   (cp.Variable((K, n)), cp.sum(cp.multiply(w, cp.abs(d))) or cp.sum_squares), solved with
   Clarabel through cvxpy; independent of `to_sparse_qp`, so the tests compare two encodings.

@@ -61,6 +61,8 @@ class Banded:
     c: np.ndarray
     nb: int
     bw: int
+    scale: float  # the objective was divided by it
+    fconst: float  # its constant r^T r, divided too
 
 
 def prepare(R: sp.csr_matrix, r: np.ndarray, H: sp.csr_matrix, g: np.ndarray,
@@ -90,10 +92,14 @@ def prepare(R: sp.csr_matrix, r: np.ndarray, H: sp.csr_matrix, g: np.ndarray,
     group = rank[label]  # (v,) the y of each x, in path order
     ny = order.size
     # bounds per group: the tightest of its members
-    ylb = np.full(ny, -np.inf)
-    yub = np.full(ny, np.inf)
-    np.maximum.at(ylb, group, lb)
-    np.minimum.at(yub, group, ub)
+    ylb = np.empty(ny)
+    yub = np.empty(ny)
+    ylb[group] = lb
+    yub[group] = ub
+    if ny < v:  # merged groups: their members' tightest (ufunc.at on those members only)
+        merged = np.bincount(group, minlength=ny)[group] > 1
+        np.maximum.at(ylb, group[merged], lb[merged])
+        np.minimum.at(yub, group[merged], ub[merged])
     if np.any(ylb >= yub):
         return None  # pinned or crossed: left to Clarabel
     # inequality rows in y
@@ -126,18 +132,13 @@ def prepare(R: sp.csr_matrix, r: np.ndarray, H: sp.csr_matrix, g: np.ndarray,
     d = np.concatenate([gh, yub[up], -ylb[lo]])
     if d.size == 0:
         return None
-    # objective in y: 2 Ry^T Ry, -2 Ry^T r
-    R = R.tocsr()
-    # copies: sum_duplicates works in place, and R is the caller's
-    Ry = sp.csr_matrix((R.data.copy(), group[R.indices], R.indptr.copy()),
-                       shape=(R.shape[0], ny))  # fmt: skip
-    Ry.sum_duplicates()
-    P = (2.0 * (Ry.T @ Ry)).tocoo()
-    c = -2.0 * (Ry.T @ r)
+    # objective in y: P = 2 Ry^T Ry as lower-triangle entries (repeats summed by the kernel),
+    # c = -2 Ry^T r
+    P_row, P_col, P_val, c = _normal_entries(R.tocsr(), r, group, ny)
     # hubs: variables that couple beyond the band, most such couplings first
     two = ci[:, 1] >= 0
-    pi = np.concatenate([P.row, ci[two, 0]])
-    pj = np.concatenate([P.col, ci[two, 1]])
+    pi = np.concatenate([P_row, ci[two, 0]])
+    pj = np.concatenate([P_col, ci[two, 1]])
     hub = np.zeros(ny, dtype=bool)
     while True:
         far = (np.abs(pi - pj) > BAND) & ~hub[pi] & ~hub[pj]
@@ -156,31 +157,64 @@ def prepare(R: sp.csr_matrix, r: np.ndarray, H: sp.csr_matrix, g: np.ndarray,
     nb = int(ny - hub.sum())
     perm[~hub] = np.arange(nb)
     perm[hub] = nb + np.arange(ny - nb)
-    lower = P.row >= P.col
-    pr, pc = perm[P.row[lower]], perm[P.col[lower]]
+    pr, pc = perm[P_row], perm[P_col]
     swap = pr < pc
     pr, pc = np.where(swap, pc, pr), np.where(swap, pr, pc)
     ci = np.where(ci >= 0, perm[np.maximum(ci, 0)], -1)
     # the objective scaled to a largest entry of 1 (the minimizer is the same): with P's
     # entries at 1e4 against the rules' 1, the method diverged on 8 of 40 random chain stages
-    scale = float(np.max(np.abs(P.data), initial=0.0))
+    # (P's largest entry: on its diagonal, which is positive semidefinite)
+    on_diag = P_row == P_col
+    scale = float(np.max(np.bincount(P_row[on_diag], weights=P_val[on_diag], minlength=1)))
     if not (scale > 0.0 and np.isfinite(scale)):
         return None
     cy = np.empty(ny)
     cy[perm] = c / scale
     return Banded(perm[group], np.ascontiguousarray(pr, dtype=np.int64),
                   np.ascontiguousarray(pc, dtype=np.int64),
-                  np.ascontiguousarray(P.data[lower] / scale),
+                  np.ascontiguousarray(P_val / scale),
                   np.ascontiguousarray(ci, dtype=np.int64), np.ascontiguousarray(cv),
-                  np.ascontiguousarray(d), cy, nb, bw)  # fmt: skip
+                  np.ascontiguousarray(d), cy, nb, bw, scale,
+                  float(r @ r) / scale)  # fmt: skip
+
+
+def _normal_entries(R: sp.csr_matrix, r: np.ndarray, group: np.ndarray,
+                    ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """2 R^T R over the groups as entries (row >= col; an entry may repeat: they add), and
+    -2 R^T r (ny,). Every pair of entries of a row gives one: 2 v_a v_b at (g_a, g_b), twice
+    that where two entries of the row fall into one group (both halves on the diagonal)."""
+    count = np.diff(R.indptr)
+    rows_i, rows_j, vals = [], [], []
+    for k in np.unique(count).tolist():
+        if k == 0:
+            continue
+        sel = np.flatnonzero(count == k)
+        at = R.indptr[sel][:, None] + np.arange(k)[None, :]
+        g = group[R.indices[at]]  # (rows, k)
+        x = R.data[at]
+        a, b = np.triu_indices(k)
+        ga, gb = g[:, a], g[:, b]
+        val = 2.0 * x[:, a] * x[:, b]
+        val = np.where((a != b)[None, :] & (ga == gb), 2.0 * val, val)
+        rows_i.append(np.maximum(ga, gb).ravel())
+        rows_j.append(np.minimum(ga, gb).ravel())
+        vals.append(val.ravel())
+    if not vals:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, np.zeros(0), np.zeros(ny)
+    row_of = np.repeat(np.arange(count.size), count)
+    c = -2.0 * np.bincount(group[R.indices], weights=R.data * r[row_of], minlength=ny)
+    return (np.concatenate(rows_i).astype(np.int64), np.concatenate(rows_j).astype(np.int64),
+            np.concatenate(vals), c)  # fmt: skip
 
 
 def solve_banded(b: Banded) -> tuple[np.ndarray | None, int]:
     """y of the banded problem, or None unless the method converged; and its iterations."""
     y = np.zeros(b.c.size)
+    # the gap's tolerance in the objective's own units, as Clarabel's (1e-12)
     status, iterations, _, _, _ = _bandqp.solve(b.pr, b.pc, b.pv, b.ci, b.cv, b.d, b.c, b.nb,
-                                                b.bw, TOL, MAX_ITER, y, EPS, DELTA, 0.0,
-                                                REFINE)  # fmt: skip
+                                                b.bw, TOL, TOL / b.scale, b.fconst, MAX_ITER,
+                                                y, EPS, DELTA, 0.0, REFINE)  # fmt: skip
     return (y if status == 0 else None), iterations
 
 

@@ -110,9 +110,9 @@ def _banded(stage: Stage) -> np.ndarray | None:
 
 def test_answers_most_chain_stages() -> None:
     """Where the method does not converge the caller goes to Clarabel, which is slower but
-    right; on these random stages it converges on 37 of 40 (the bench's face windows: all)."""
-    answered = sum(_banded(_chain_stage(seed)) is not None for seed in range(12))
-    assert answered >= 10
+    right; on these random stages it converges on 36 of 40 (the bench's face windows: all)."""
+    answered = sum(_banded(_chain_stage(seed)) is not None for seed in range(40))
+    assert answered >= 34
 
 
 @pytest.mark.parametrize("seed", range(12))
@@ -239,9 +239,9 @@ def test_kernel_rejects_entries_outside_the_band() -> None:
     ci = np.array([[0, 1]], dtype=np.int64)
     cv = np.array([[1.0, -1.0]])
     with pytest.raises(ValueError, match="band"):
-        _bandqp.solve(pr, pc, pv, ci, cv, np.ones(1), np.ones(n), n, 2, 1e-12, 10, y,
+        _bandqp.solve(pr, pc, pv, ci, cv, np.ones(1), np.ones(n), n, 2, 1e-12, 1e-12, 0.0, 10, y,
                       1e-13, 1e-10, 0.0, 0)  # fmt: skip
     with pytest.raises(ValueError, match="band or range"):
         _bandqp.solve(pr[:0], pc[:0], pv[:0], np.array([[0, 12]], dtype=np.int64), cv,
-                      np.ones(1), np.ones(n), n, 2, 1e-12, 10, y, 1e-13, 1e-10, 0.0,
+                      np.ones(1), np.ones(n), n, 2, 1e-12, 1e-12, 0.0, 10, y, 1e-13, 1e-10, 0.0,
                       0)  # fmt: skip
