@@ -6,7 +6,13 @@ from __future__ import annotations
 import importlib
 
 #: the compiled extension modules, each with its numpy fallback beside its caller
-MODULES = ("solver._chain", "solver.lp._basic", "solver.lp._svd", "solver.gcode._text")
+MODULES = (
+    "solver._chain",
+    "solver.lp._basic",
+    "solver.lp._svd",
+    "solver.lp._bandqp",
+    "solver.gcode._text",
+)
 
 
 def missing() -> list[str]:

@@ -27,7 +27,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from solver.lp import _bandqp  # type: ignore[attr-defined]
+try:  # the compiled method (solver/lp/_bandqp.c); without it every stage goes to Clarabel
+    from solver.lp import _bandqp  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - only in an unbuilt source tree
+    _bandqp = None
 
 # False: every stage goes to Clarabel (comparisons)
 ENABLED = True
@@ -223,7 +226,7 @@ def solve_lsq(R: sp.csr_matrix, r: np.ndarray, H: sp.csr_matrix, g: np.ndarray,
               ub: np.ndarray) -> np.ndarray | None:  # fmt: skip
     """min ||R x - r||^2 s.t. H x = g, G x <= h, lb <= x <= ub: x (v,), or None (see the
     module docstring)."""
-    if not ENABLED:
+    if not ENABLED or _bandqp is None:
         return None
     b = prepare(R, r, H, g, G, h, lb, ub)
     if b is None:
