@@ -34,6 +34,7 @@ typedef struct {
     const int64_t *pr, *pc, *ci;
     const double *pv, *cv, *d, *c;
     double *band;  /* nb * (bw + 1): band[j * (bw + 1) + k] = M[j + k, j] */
+    double *band0; /* band, E, X, F of P alone (assemble_p) */
     double *E;     /* nb * nh, row-major: E[i * nh + h] = M[i, nb + h] */
     double *F;     /* nh * nh, row-major */
     double *X;     /* nb * nh: B^-1 E */
@@ -65,13 +66,22 @@ static void add_entry(Sys *S, int64_t i, int64_t j, double v)
     }
 }
 
+/* P alone into band, E and F, then copied to band0 (the rest of the block): done once, since
+   only the rules' weights change from one iteration to the next */
+static void assemble_p(Sys *S)
+{
+    int64_t nb = S->nb, nh = S->nh, bw = S->bw;
+    size_t len = (size_t)(nb * (bw + 1) + 2 * nb * nh + nh * nh);
+    memset(S->band, 0, len * sizeof(double));
+    for (int64_t k = 0; k < S->p; k++) add_entry(S, S->pr[k], S->pc[k], S->pv[k]);
+    memcpy(S->band0, S->band, len * sizeof(double));
+}
+
 static void assemble(Sys *S, double delta)
 {
     int64_t nb = S->nb, nh = S->nh, bw = S->bw;
-    memset(S->band, 0, (size_t)(nb * (bw + 1)) * sizeof(double));
-    memset(S->E, 0, (size_t)(nb * nh) * sizeof(double));
-    memset(S->F, 0, (size_t)(nh * nh) * sizeof(double));
-    for (int64_t k = 0; k < S->p; k++) add_entry(S, S->pr[k], S->pc[k], S->pv[k]);
+    /* band, E, X and F lie one after the other, as do their copies in band0 (X unused) */
+    memcpy(S->band, S->band0, (size_t)(nb * (bw + 1) + 2 * nb * nh + nh * nh) * sizeof(double));
     for (int64_t r = 0; r < S->m; r++) {
         int64_t i = S->ci[2 * r], j = S->ci[2 * r + 1];
         double a = S->cv[2 * r], b = S->cv[2 * r + 1], w = S->W[r];
@@ -334,6 +344,7 @@ static Outcome run(Sys *S, double tol, int maxit, double *y)
     const int refine = S->refine;
     double nd = 1.0 + norm_inf(S->d, m), nc = 1.0 + norm_inf(S->c, n);
 
+    assemble_p(S);
     /* start: (P + C^T C) y = -c + C^T d, then slacks shifted positive, duals 1 */
     for (int64_t r = 0; r < m; r++) S->W[r] = 1.0;
     assemble(S, delta);
@@ -539,7 +550,8 @@ static PyObject *solve(PyObject *self, PyObject *args)
             goto done;
         }
     }
-    size_t need = (size_t)(nb * (bw + 1) + 2 * nb * S.nh + S.nh * S.nh + S.m + S.n + nb);
+    size_t block = (size_t)(nb * (bw + 1) + 2 * nb * S.nh + S.nh * S.nh);
+    size_t need = 2 * block + (size_t)(S.m + S.n + nb);
     double *mem = calloc(need, sizeof(double));
     if (!mem) {
         PyErr_NoMemory();
@@ -552,6 +564,7 @@ static PyObject *solve(PyObject *self, PyObject *args)
     S.W = S.F + S.nh * S.nh;
     S.tmp = S.W + S.m;
     S.dinv = S.tmp + S.n;
+    S.band0 = S.dinv + nb;
     S.eps = eps;
     S.delta = dyn;
     S.stat = stat;

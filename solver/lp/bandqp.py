@@ -21,6 +21,7 @@ the stage on Clarabel as before, which also decides infeasibility. It never answ
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -195,7 +196,7 @@ def _normal_entries(R: sp.csr_matrix, r: np.ndarray, group: np.ndarray,
         at = R.indptr[sel][:, None] + np.arange(k)[None, :]
         g = group[R.indices[at]]  # (rows, k)
         x = R.data[at]
-        a, b = np.triu_indices(k)
+        a, b = _pairs(k)
         ga, gb = g[:, a], g[:, b]
         val = 2.0 * x[:, a] * x[:, b]
         val = np.where((a != b)[None, :] & (ga == gb), 2.0 * val, val)
@@ -207,8 +208,18 @@ def _normal_entries(R: sp.csr_matrix, r: np.ndarray, group: np.ndarray,
         return empty, empty, np.zeros(0), np.zeros(ny)
     row_of = np.repeat(np.arange(count.size), count)
     c = -2.0 * np.bincount(group[R.indices], weights=R.data * r[row_of], minlength=ny)
-    return (np.concatenate(rows_i).astype(np.int64), np.concatenate(rows_j).astype(np.int64),
-            np.concatenate(vals), c)  # fmt: skip
+    return (np.concatenate(rows_i).astype(np.int64, copy=False),
+            np.concatenate(rows_j).astype(np.int64, copy=False), np.concatenate(vals),
+            c)  # fmt: skip
+
+
+@functools.cache
+def _pairs(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs a <= b of k entries (np.triu_indices, 60 us a call, kept per k)."""
+    a, b = np.triu_indices(k)
+    a.setflags(write=False)
+    b.setflags(write=False)
+    return a, b
 
 
 def solve_banded(b: Banded) -> tuple[np.ndarray | None, int]:
