@@ -592,10 +592,148 @@ done:
     return result;
 }
 
+
+/* normal_entries(indptr, indices, data, r, group, rows, cols, vals, c): the entries of
+ * 2 R^T R over the groups (row >= col; one per pair a <= b of a row's entries, 2 v_a v_b, twice
+ * that where the pair falls into one group) into rows, cols, vals (sized by the caller: the
+ * sum of k (k + 1) / 2 over the rows' counts k), and c = -2 R^T r over the groups. */
+static PyObject *normal_entries(PyObject *self, PyObject *args)
+{
+    PyObject *o[9];
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6],
+                          &o[7], &o[8]))
+        return NULL;
+    static const char *names[9] = {"indptr", "indices", "data", "r", "group",
+                                   "rows", "cols", "vals", "c"};
+    static const char kinds[9] = {'i', 'i', 'f', 'f', 'i', 'i', 'i', 'f', 'f'};
+    Py_buffer v[9];
+    int got = 0;
+    PyObject *result = NULL;
+    for (; got < 9; got++)
+        if (get(o[got], &v[got], names[got], kinds[got], 1, got >= 5) < 0) goto done;
+    {
+        const int64_t *indptr = v[0].buf, *indices = v[1].buf, *group = v[4].buf;
+        const double *data = v[2].buf, *r = v[3].buf;
+        int64_t *rows = v[5].buf, *cols = v[6].buf;
+        double *vals = v[7].buf, *c = v[8].buf;
+        Py_ssize_t nrow = v[0].shape[0] - 1, nnz = v[1].shape[0], ng = v[8].shape[0];
+        Py_ssize_t nv = v[4].shape[0], cap = v[5].shape[0];
+        if (nrow < 0 || v[2].shape[0] != nnz || v[3].shape[0] != nrow || v[6].shape[0] != cap ||
+            v[7].shape[0] != cap || indptr[0] != 0 || indptr[nrow] != nnz) {
+            PyErr_SetString(PyExc_ValueError, "inconsistent shapes");
+            goto done;
+        }
+        Py_ssize_t need = 0;
+        for (Py_ssize_t q = 0; q < nrow; q++) {
+            int64_t k = indptr[q + 1] - indptr[q];
+            if (k < 0) {
+                PyErr_SetString(PyExc_ValueError, "indptr: not increasing");
+                goto done;
+            }
+            need += k * (k + 1) / 2;
+        }
+        for (Py_ssize_t t = 0; t < nnz; t++)
+            if (indices[t] < 0 || indices[t] >= nv || group[indices[t]] < 0 ||
+                group[indices[t]] >= ng) {
+                PyErr_SetString(PyExc_ValueError, "indices or group out of range");
+                goto done;
+            }
+        if (need != cap) {
+            PyErr_SetString(PyExc_ValueError, "rows, cols, vals: not the number of pairs");
+            goto done;
+        }
+        Py_BEGIN_ALLOW_THREADS
+        memset(c, 0, (size_t)ng * sizeof(double));
+        Py_ssize_t at = 0;
+        for (Py_ssize_t q = 0; q < nrow; q++) {
+            for (int64_t a = indptr[q]; a < indptr[q + 1]; a++) {
+                int64_t ga = group[indices[a]];
+                c[ga] += -2.0 * (data[a] * r[q]);
+                for (int64_t b = a; b < indptr[q + 1]; b++) {
+                    int64_t gb = group[indices[b]];
+                    double val = 2.0 * data[a] * data[b];
+                    if (b != a && ga == gb) val = 2.0 * val;
+                    rows[at] = ga > gb ? ga : gb;
+                    cols[at] = ga > gb ? gb : ga;
+                    vals[at] = val;
+                    at++;
+                }
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);
+    return result;
+}
+
+static int64_t find_root(int64_t *parent, int64_t a)
+{
+    while (parent[a] != a) {
+        parent[a] = parent[parent[a]];
+        a = parent[a];
+    }
+    return a;
+}
+
+/* join(pairs, label): label (v,) int64 becomes the smallest member of each set of variables
+ * that the pairs (q, 2) join (union-find; label holds 0 .. v-1 on entry) */
+static PyObject *join(PyObject *self, PyObject *args)
+{
+    PyObject *o[2];
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OO", &o[0], &o[1])) return NULL;
+    Py_buffer v[2];
+    int got = 0;
+    PyObject *result = NULL;
+    if (get(o[0], &v[0], "pairs", 'i', 2, 0) < 0) goto done;
+    got = 1;
+    if (get(o[1], &v[1], "label", 'i', 1, 1) < 0) goto done;
+    got = 2;
+    {
+        const int64_t *pairs = v[0].buf;
+        int64_t *label = v[1].buf;
+        Py_ssize_t q = v[0].shape[0], nv = v[1].shape[0];
+        if (v[0].shape[1] != 2) {
+            PyErr_SetString(PyExc_ValueError, "pairs: expected shape (q, 2)");
+            goto done;
+        }
+        for (Py_ssize_t t = 0; t < nv; t++)
+            if (label[t] != t) {
+                PyErr_SetString(PyExc_ValueError, "label: expected 0 .. v-1");
+                goto done;
+            }
+        for (Py_ssize_t t = 0; t < 2 * q; t++)
+            if (pairs[t] < 0 || pairs[t] >= nv) {
+                PyErr_SetString(PyExc_ValueError, "pairs: index out of range");
+                goto done;
+            }
+        for (Py_ssize_t t = 0; t < q; t++) {
+            int64_t a = find_root(label, pairs[2 * t]), b = find_root(label, pairs[2 * t + 1]);
+            if (a < b) label[b] = a;
+            else if (b < a) label[a] = b;
+        }
+        for (Py_ssize_t t = 0; t < nv; t++) label[t] = find_root(label, t);
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);
+    return result;
+}
+
 static PyMethodDef bandqp_methods[] = {
     {"solve", solve, METH_VARARGS,
      "solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, maxit, y) -> (status, iterations, gap, "
      "pres, dres): interior-point QP with a banded normal matrix (GIL released)."},
+    {"normal_entries", normal_entries, METH_VARARGS,
+     "normal_entries(indptr, indices, data, r, group, rows, cols, vals, c): 2 R^T R and "
+     "-2 R^T r over the groups."},
+    {"join", join, METH_VARARGS,
+     "join(pairs, label): each variable's label becomes the smallest member of its set."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -21,12 +21,10 @@ the stage on Clarabel as before, which also decides infeasibility. It never answ
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 try:  # the compiled method (solver/lp/_bandqp.c); without it every stage goes to Clarabel
     from solver.lp import _bandqp  # type: ignore[attr-defined]
@@ -82,19 +80,14 @@ def prepare(R: sp.csr_matrix, r: np.ndarray, H: sp.csr_matrix, g: np.ndarray,
         hv = H.data.reshape(-1, 2)
         if np.any(hv[:, 0] != -hv[:, 1]) or np.any(hv[:, 0] == 0):
             return None
-        hi = H.indices.reshape(-1, 2)
-        link = sp.coo_matrix((np.ones(hi.shape[0]), (hi[:, 0], hi[:, 1])), shape=(v, v))
-        _, label = connected_components(link, directed=False)
+        label = np.arange(v, dtype=np.int64)
+        _bandqp.join(np.ascontiguousarray(H.indices.reshape(-1, 2), dtype=np.int64), label)
+        # each set's label is its first member: numbered in that order, the path's
+        roots = np.flatnonzero(label == np.arange(v))
+        group = np.searchsorted(roots, label)
     else:
-        label = np.arange(v)
-    # groups numbered by their first variable: the path order
-    first = np.full(label.max() + 1, v, dtype=np.int64)
-    np.minimum.at(first, label, np.arange(v))
-    order = np.argsort(first, kind="stable")
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    group = rank[label]  # (v,) the y of each x, in path order
-    ny = order.size
+        group = np.arange(v, dtype=np.int64)
+    ny = int(group.max(initial=-1)) + 1
     # bounds per group: the tightest of its members
     ylb = np.empty(ny)
     yub = np.empty(ny)
@@ -144,18 +137,21 @@ def prepare(R: sp.csr_matrix, r: np.ndarray, H: sp.csr_matrix, g: np.ndarray,
     pi = np.concatenate([P_row, ci[two, 0]])
     pj = np.concatenate([P_col, ci[two, 1]])
     hub = np.zeros(ny, dtype=bool)
+    span = np.abs(pi - pj)
+    long = np.flatnonzero(span > BAND)
+    fi, fj = pi[long], pj[long]
     while True:
-        far = (np.abs(pi - pj) > BAND) & ~hub[pi] & ~hub[pj]
+        far = ~hub[fi] & ~hub[fj]
         if not far.any():
             break
         if hub.sum() >= MAX_HUBS:
             return None
-        count = np.bincount(np.concatenate([pi[far], pj[far]]), minlength=ny)
+        count = np.bincount(np.concatenate([fi[far], fj[far]]), minlength=ny)
         hub[np.argmax(count)] = True
     if hub.sum() * ny > MAX_HUB_ENTRIES:
         return None  # the hubs' dense columns would take too much memory
     near = ~hub[pi] & ~hub[pj]
-    bw = int(np.max(np.abs(pi[near] - pj[near]), initial=0))
+    bw = int(np.max(span[near], initial=0))
     # band variables first, in path order, then the hubs
     perm = np.empty(ny, dtype=np.int64)
     nb = int(ny - hub.sum())
@@ -188,38 +184,16 @@ def _normal_entries(R: sp.csr_matrix, r: np.ndarray, group: np.ndarray,
     -2 R^T r (ny,). Every pair of entries of a row gives one: 2 v_a v_b at (g_a, g_b), twice
     that where two entries of the row fall into one group (both halves on the diagonal)."""
     count = np.diff(R.indptr)
-    rows_i, rows_j, vals = [], [], []
-    for k in np.unique(count).tolist():
-        if k == 0:
-            continue
-        sel = np.flatnonzero(count == k)
-        at = R.indptr[sel][:, None] + np.arange(k)[None, :]
-        g = group[R.indices[at]]  # (rows, k)
-        x = R.data[at]
-        a, b = _pairs(k)
-        ga, gb = g[:, a], g[:, b]
-        val = 2.0 * x[:, a] * x[:, b]
-        val = np.where((a != b)[None, :] & (ga == gb), 2.0 * val, val)
-        rows_i.append(np.maximum(ga, gb).ravel())
-        rows_j.append(np.minimum(ga, gb).ravel())
-        vals.append(val.ravel())
-    if not vals:
-        empty = np.zeros(0, dtype=np.int64)
-        return empty, empty, np.zeros(0), np.zeros(ny)
-    row_of = np.repeat(np.arange(count.size), count)
-    c = -2.0 * np.bincount(group[R.indices], weights=R.data * r[row_of], minlength=ny)
-    return (np.concatenate(rows_i).astype(np.int64, copy=False),
-            np.concatenate(rows_j).astype(np.int64, copy=False), np.concatenate(vals),
-            c)  # fmt: skip
-
-
-@functools.cache
-def _pairs(k: int) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs a <= b of k entries (np.triu_indices, 60 us a call, kept per k)."""
-    a, b = np.triu_indices(k)
-    a.setflags(write=False)
-    b.setflags(write=False)
-    return a, b
+    q = int(np.sum(count * (count + 1) // 2))
+    rows = np.empty(q, dtype=np.int64)
+    cols = np.empty(q, dtype=np.int64)
+    vals = np.empty(q)
+    c = np.empty(ny)
+    _bandqp.normal_entries(R.indptr.astype(np.int64), R.indices.astype(np.int64),
+                           np.ascontiguousarray(R.data, dtype=float),
+                           np.ascontiguousarray(r, dtype=float), group, rows, cols, vals,
+                           c)  # fmt: skip
+    return rows, cols, vals, c
 
 
 def solve_banded(b: Banded) -> tuple[np.ndarray | None, int]:

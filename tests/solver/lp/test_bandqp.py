@@ -245,3 +245,42 @@ def test_kernel_rejects_entries_outside_the_band() -> None:
         _bandqp.solve(pr[:0], pc[:0], pv[:0], np.array([[0, 12]], dtype=np.int64), cv,
                       np.ones(1), np.ones(n), n, 2, 1e-12, 1e-12, 0.0, 10, y, 1e-13, 1e-10, 0.0,
                       0)  # fmt: skip
+
+
+def test_normal_entries_against_scipy() -> None:
+    """2 R^T R and -2 R^T r over merged groups, against scipy's product of the merged R; the
+    groups put two entries of one row together (those pairs count twice on the diagonal)."""
+    rng = np.random.default_rng(11)
+    v, ng = 40, 25
+    R = sp.random(60, v, density=0.08, random_state=3, format="csr")
+    r = rng.normal(size=60)
+    group = rng.integers(0, ng, size=v).astype(np.int64)
+    rows, cols, vals, c = bandqp._normal_entries(R, r, group, ng)
+    assert np.all(rows >= cols)
+    P = sp.coo_matrix((vals, (rows, cols)), shape=(ng, ng)).toarray()
+    P = P + np.tril(P, -1).T
+    T = sp.csr_matrix((np.ones(v), (np.arange(v), group)), shape=(v, ng))
+    Ry = R @ T
+    np.testing.assert_allclose(P, (2.0 * (Ry.T @ Ry)).toarray(), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(c, -2.0 * (Ry.T @ r), rtol=1e-13, atol=1e-13)
+    # a row with two entries in one group exists here
+    same = [len(set(group[R.indices[R.indptr[q]:R.indptr[q + 1]]]))
+            < R.indptr[q + 1] - R.indptr[q] for q in range(R.shape[0])]  # fmt: skip
+    assert any(same)
+
+
+def test_join_against_connected_components() -> None:
+    from scipy.sparse.csgraph import connected_components
+
+    rng = np.random.default_rng(5)
+    v = 200
+    pairs = rng.integers(0, v, size=(120, 2)).astype(np.int64)
+    label = np.arange(v, dtype=np.int64)
+    _bandqp.join(pairs, label)
+    link = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(v, v))
+    _, ref = connected_components(link, directed=False)
+    for k in range(v):  # the same sets, each labelled by its smallest member
+        members = np.flatnonzero(ref == ref[k])
+        assert label[k] == members.min()
+    with pytest.raises(ValueError, match="out of range"):
+        _bandqp.join(np.array([[0, v]], dtype=np.int64), np.arange(v, dtype=np.int64))
