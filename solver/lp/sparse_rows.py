@@ -11,10 +11,19 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+_INT32_LIMIT = 2**31 - 1
+
 
 def csr(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, shape: tuple[int, int]
         ) -> sp.csr_matrix:  # fmt: skip
-    """A CSR matrix over the given arrays (no copy, no check beyond scipy's constructor)."""
+    """A CSR matrix over the given arrays (no check beyond scipy's constructor).
+
+    Index arrays go in as int32 where the matrix fits it, the type scipy would convert them
+    to: given int64 it first scans both for their extremes (half the constructor's time on a
+    window's small matrices)."""
+    if max(shape[0], shape[1], data.size) < _INT32_LIMIT:
+        indices = indices.astype(np.int32, copy=False)
+        indptr = indptr.astype(np.int32, copy=False)
     return sp.csr_matrix((data, indices, indptr), shape=shape)
 
 
