@@ -26,6 +26,11 @@ from scipy.sparse.csgraph import connected_components
 from solver.lp.backends import Stage, solve_stage
 from solver.lp.sparse_rows import select
 
+try:  # the compiled union-find (solver/lp/_bandqp.c); scipy's components else
+    from solver.lp import _bandqp  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - only in an unbuilt source tree
+    _bandqp = None
+
 # Below this many variables the split is not tried: on the 95 small-window stages of a
 # 10^5-line run (100-200 variables) it cost 2.3-2.5 ms against 1.9 ms for HiGHS on the whole
 # stage (same solutions); on the 1,000-3,500-variable stages of the face passes it saves
@@ -73,6 +78,18 @@ def _edges(M: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
     return cols[i - 1], cols[i]
 
 
+def _components(a: np.ndarray, b: np.ndarray, v: int) -> np.ndarray:
+    """(v,) int64: a label per variable, the same for those the edges (a, b) connect (the
+    compiled union-find where built, 0.05 ms instead of scipy's 0.4 ms on a face pass's
+    stage; else scipy's connected components). Labels lie in 0 .. v-1."""
+    if _bandqp is not None:
+        label = np.arange(v, dtype=np.int64)
+        _bandqp.join(np.ascontiguousarray(np.stack([a, b], axis=1), dtype=np.int64), label)
+        return label
+    graph = sp.coo_matrix((np.ones(a.size), (a, b)), shape=(v, v))
+    return np.asarray(connected_components(graph, directed=False)[1], dtype=np.int64)
+
+
 def split_zero(stage: Stage) -> Split | None:
     """The stage's independent parts minus those with optimum 0, or None when nothing splits
     off (or a row without variables is violated: the solver is left to report infeasibility).
@@ -94,9 +111,8 @@ def split_zero(stage: Stage) -> Split | None:
         return None
     (ga, gb), (ea, eb) = _edges(G), _edges(Aeq)
     a, b = np.concatenate([ga, ea]), np.concatenate([gb, eb])
-    graph = sp.coo_matrix((np.ones(a.size), (a, b)), shape=(v, v))
-    _, label = connected_components(graph, directed=False)
-    moving = np.zeros(label.max() + 1, dtype=bool)  # components whose optimum may be nonzero
+    label = _components(a, b, v)
+    moving = np.zeros(v, dtype=bool)  # components whose optimum may be nonzero
     moving[label[(w <= 0) | (lb > 0) | (ub < 0)]] = True
     g_first = G.indices[G.indptr[:-1][~empty_g]]
     moving[label[g_first[h[~empty_g] < 0]]] = True

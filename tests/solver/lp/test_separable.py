@@ -233,3 +233,17 @@ def test_rows_without_variables_anywhere_in_the_matrix() -> None:
                 np.array([0.0, -1.0, 1.0]), np.full(3, -1.0), np.full(3, 1.0))  # fmt: skip
     assert split_zero(bad) is None
     assert solve_l1_split(bad, "highs") is None
+
+
+def test_components_compiled_and_scipy_agree(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The compiled union-find and scipy's connected components give the same partition."""
+    rng = np.random.default_rng(2)
+    v = 300
+    a = rng.integers(0, v, 150)
+    b = rng.integers(0, v, 150)
+    fast = separable._components(a, b, v)
+    monkeypatch.setattr(separable, "_bandqp", None)
+    slow = separable._components(a, b, v)
+    # the same sets: label pairs map one to one
+    pairs = set(zip(fast.tolist(), slow.tolist(), strict=True))
+    assert len(pairs) == len(set(fast.tolist())) == len(set(slow.tolist()))
