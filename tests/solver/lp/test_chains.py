@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from scipy.optimize import linprog
 
 from solver.lp import CompensationLP
@@ -283,3 +284,28 @@ def test_solver_bounds_of_a_monotone_chain_keep_one_bound_each_way(direction: fl
     assert np.isfinite(olb[first]) and np.isfinite(oub[last])
     assert np.all(np.isfinite(olb[1::2])) and np.all(np.isfinite(oub[1::2]))
     assert np.allclose(_ranges(red, olb, oub), _ranges(red, red.lb, red.ub))
+
+
+def test_difference_rows_as_scipy_builds_them() -> None:
+    """The rows written straight into CSR form are the matrix scipy's COO constructor gives
+    (entries, order, canonical form): the solvers see the same input."""
+    from solver.lp.chains import _difference_rows
+
+    rng = np.random.default_rng(4)
+    v = 300
+    parts = []
+    for _ in range(3):
+        minus = rng.integers(0, v, 80)
+        plus = (minus + rng.integers(1, v, 80)) % v
+        parts.append((minus, plus, rng.normal(size=80)))
+    M, rhs = _difference_rows(parts, v)
+    minus = np.concatenate([p[0] for p in parts])
+    plus = np.concatenate([p[1] for p in parts])
+    t = np.arange(minus.size)
+    ref = sp.coo_matrix((np.concatenate([np.ones(t.size), -np.ones(t.size)]),
+                         (np.concatenate([t, t]), np.concatenate([plus, minus]))),
+                        shape=(t.size, v)).tocsr()  # fmt: skip
+    assert M.has_canonical_format
+    assert np.array_equal(M.indptr, ref.indptr) and np.array_equal(M.indices, ref.indices)
+    assert np.array_equal(M.data, ref.data)
+    assert np.array_equal(rhs, np.concatenate([p[2] for p in parts]))
