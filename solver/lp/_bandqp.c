@@ -79,19 +79,29 @@ static void assemble_p(Sys *S)
 
 static void assemble(Sys *S, double delta)
 {
-    int64_t nb = S->nb, nh = S->nh, bw = S->bw;
-    /* band, E, X and F lie one after the other, as do their copies in band0 (X unused) */
-    memcpy(S->band, S->band0, (size_t)(nb * (bw + 1) + 2 * nb * nh + nh * nh) * sizeof(double));
+    int64_t nb = S->nb, nh = S->nh, bw = S->bw, ld = bw + 1;
+    /* band and E, then F, from band0 (X, between E and F, is rewritten by the factor) */
+    memcpy(S->band, S->band0, (size_t)(nb * ld + nb * nh) * sizeof(double));
+    memcpy(S->F, S->band0 + (S->F - S->band), (size_t)(nh * nh) * sizeof(double));
+    double *band = S->band;
     for (int64_t r = 0; r < S->m; r++) {
         int64_t i = S->ci[2 * r], j = S->ci[2 * r + 1];
         double a = S->cv[2 * r], b = S->cv[2 * r + 1], w = S->W[r];
-        add_entry(S, i, i, w * a * a);
-        if (j >= 0) {
+        if (j < 0) {
+            if (i < nb) band[i * ld] += w * a * a;
+            else add_entry(S, i, i, w * a * a);
+        } else if (i < nb && j < nb) { /* the common row: both in the band */
+            int64_t lo = i < j ? i : j, hi = i < j ? j : i;
+            band[i * ld] += w * a * a;
+            band[j * ld] += w * b * b;
+            band[lo * ld + (hi - lo)] += w * a * b;
+        } else {
+            add_entry(S, i, i, w * a * a);
             add_entry(S, j, j, w * b * b);
             add_entry(S, i, j, w * a * b);
         }
     }
-    for (int64_t j = 0; j < nb; j++) S->band[j * (bw + 1)] += delta;
+    for (int64_t k = 0; k < nb; k++) band[k * ld] += delta;
     for (int64_t h = 0; h < nh; h++) S->F[h * nh + h] += delta;
 }
 
@@ -99,7 +109,9 @@ static void assemble(Sys *S, double delta)
    reciprocal pivots in dinv. A pivot that elimination has left below eps times the matrix's
    own diagonal (a direction only rounding keeps positive) becomes delta times that diagonal:
    dynamic regularization, whose error the refinement against M removes. 0 on success. */
-static int band_ldl(double *A, double *dinv, int64_t nb, int64_t bw, double eps, double delta)
+static inline __attribute__((always_inline)) int band_ldl_impl(double *A, double *dinv,
+                                                               int64_t nb, int64_t bw,
+                                                               double eps, double delta)
 {
     int64_t ld = bw + 1;
     for (int64_t j = 0; j < nb; j++) {
@@ -130,7 +142,8 @@ static int band_ldl(double *A, double *dinv, int64_t nb, int64_t bw, double eps,
 }
 
 /* x <- L^-1 x (unit L), row by row: each row's terms are independent but for the last */
-static void band_forward(const double *L, int64_t nb, int64_t bw, double *x)
+static inline __attribute__((always_inline)) void band_forward_impl(const double *L, int64_t nb,
+                                                                    int64_t bw, double *x)
 {
     int64_t ld = bw + 1;
     for (int64_t i = 1; i < nb; i++) {
@@ -142,7 +155,8 @@ static void band_forward(const double *L, int64_t nb, int64_t bw, double *x)
 }
 
 /* x <- L^-T x (unit L) */
-static void band_backward(const double *L, int64_t nb, int64_t bw, double *x)
+static inline __attribute__((always_inline)) void band_backward_impl(const double *L, int64_t nb,
+                                                                     int64_t bw, double *x)
 {
     int64_t ld = bw + 1;
     for (int64_t j = nb - 2; j >= 0; j--) {
@@ -152,6 +166,44 @@ static void band_backward(const double *L, int64_t nb, int64_t bw, double *x)
         for (int64_t i = j + 1; i <= last; i++) s += col[i - j] * x[i];
         x[j] -= s;
     }
+}
+
+/* The band kernels compiled for each half-width up to 8 (the face passes' are 5 and 6): with
+   a constant width the inner loops unroll. Wider bands take the generic code. */
+#define BW_CASES(CALL)                                                                       \
+    switch (bw) {                                                                            \
+    case 1: CALL(1); break;                                                                  \
+    case 2: CALL(2); break;                                                                  \
+    case 3: CALL(3); break;                                                                  \
+    case 4: CALL(4); break;                                                                  \
+    case 5: CALL(5); break;                                                                  \
+    case 6: CALL(6); break;                                                                  \
+    case 7: CALL(7); break;                                                                  \
+    case 8: CALL(8); break;                                                                  \
+    default: CALL(bw); break;                                                                \
+    }
+
+static int band_ldl(double *A, double *dinv, int64_t nb, int64_t bw, double eps, double delta)
+{
+    int out = 0;
+#define LDL(W) out = band_ldl_impl(A, dinv, nb, W, eps, delta)
+    BW_CASES(LDL)
+#undef LDL
+    return out;
+}
+
+static void band_forward(const double *L, int64_t nb, int64_t bw, double *x)
+{
+#define FWD(W) band_forward_impl(L, nb, W, x)
+    BW_CASES(FWD)
+#undef FWD
+}
+
+static void band_backward(const double *L, int64_t nb, int64_t bw, double *x)
+{
+#define BWD(W) band_backward_impl(L, nb, W, x)
+    BW_CASES(BWD)
+#undef BWD
 }
 
 /* Y <- L^-1 Y for nh columns at once (row-major nb x nh): independent chains side by side */
@@ -231,9 +283,12 @@ static void solve_factored(Sys *S, double *x)
     band_forward(S->band, nb, S->bw, x);
     double *xh = x + nb;
     if (nh > 0) {
-        for (int64_t i = 0; i < nb; i++) {
-            double ui = x[i] * dinv[i];
-            for (int64_t h = 0; h < nh; h++) xh[h] -= Y[i * nh + h] * ui;
+        /* per hub a sum over the band in a register (an inner loop over the hubs would carry
+           each hub's running sum through memory from one band variable to the next) */
+        for (int64_t h = 0; h < nh; h++) {
+            double s = 0.0;
+            for (int64_t i = 0; i < nb; i++) s += Y[i * nh + h] * (x[i] * dinv[i]);
+            xh[h] -= s;
         }
         dense_solve(S->F, nh, xh);
         for (int64_t i = 0; i < nb; i++) {
@@ -308,12 +363,10 @@ static void kkt_solve(Sys *S, const double *rhs, double *x, double *work_n, doub
 
 static double max_step(const double *v, const double *dv, int64_t m)
 {
+    /* v + a dv >= 0 for every i; a division only where the step shrinks */
     double a = 1.0;
     for (int64_t i = 0; i < m; i++)
-        if (dv[i] < 0.0) {
-            double t = -v[i] / dv[i];
-            if (t < a) a = t;
-        }
+        if (dv[i] < 0.0 && v[i] + a * dv[i] < 0.0) a = -v[i] / dv[i];
     return a;
 }
 
@@ -334,11 +387,11 @@ static Outcome run(Sys *S, double tol, int maxit, double *y)
 {
     Outcome out = {2, 0, 0.0, 0.0, 0.0};
     int64_t n = S->n, m = S->m;
-    double *buf = calloc((size_t)(8 * m + 7 * n), sizeof(double));
+    double *buf = calloc((size_t)(9 * m + 7 * n), sizeof(double));
     if (!buf) return out;
     double *s = buf, *z = s + m, *rp = z + m, *ds = rp + m, *dz = ds + m, *rc = dz + m,
-           *wm = rc + m, *wm2 = wm + m;
-    double *rd = wm2 + m, *dy = rd + n, *r1 = dy + n, *wn = r1 + n, *wn2 = wn + n, *py = wn2 + n,
+           *wm = rc + m, *wm2 = wm + m, *sinv = wm2 + m;
+    double *rd = sinv + m, *dy = rd + n, *r1 = dy + n, *wn = r1 + n, *wn2 = wn + n, *py = wn2 + n,
            *ysave = py + n;
     const double delta = S->stat;
     const int refine = S->refine;
@@ -415,7 +468,10 @@ static Outcome run(Sys *S, double tol, int maxit, double *y)
             break;
         }
         double mu = gap / (double)m;
-        for (int64_t r = 0; r < m; r++) S->W[r] = z[r] / s[r];
+        for (int64_t r = 0; r < m; r++) {
+            sinv[r] = 1.0 / s[r]; /* the iteration's one division per row */
+            S->W[r] = z[r] * sinv[r];
+        }
         assemble(S, delta);
         if (factor(S) < 0) {
             out.status = 2;
@@ -434,14 +490,14 @@ static Outcome run(Sys *S, double tol, int maxit, double *y)
                         : pass == 1 ? s[r] * z[r] + ds[r] * dz[r] - sigma * mu
                                     : s[r] * z[r] - sigma * mu;
             /* r1 = -rd - C^T ((z rp - rc) / s) */
-            for (int64_t r = 0; r < m; r++) wm2[r] = -(z[r] * rp[r] - rc[r]) / s[r];
+            for (int64_t r = 0; r < m; r++) wm2[r] = -(z[r] * rp[r] - rc[r]) * sinv[r];
             for (int64_t i = 0; i < n; i++) r1[i] = -rd[i];
             ct_times_add(S, wm2, r1);
             kkt_solve(S, r1, dy, wn, wm, refine);
             c_times(S, dy, ds);
             for (int64_t r = 0; r < m; r++) {
                 ds[r] = -rp[r] - ds[r];
-                dz[r] = (-rc[r] - z[r] * ds[r]) / s[r];
+                dz[r] = (-rc[r] - z[r] * ds[r]) * sinv[r];
             }
             double as = max_step(s, ds, m), az = max_step(z, dz, m);
             alpha = as < az ? as : az;
