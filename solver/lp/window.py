@@ -136,25 +136,31 @@ def _direction_rows(
     rhs = np.where(hold[ss, ii], 0.0, sign[ss, ii] * const[ss, ii])
     in_prev = k_prev >= 0
     in_next = k_next < K
-    # row t holds +sg at x_prev (if in the window), then -sg at x_next (if in the window)
-    indptr = np.zeros(ss.size + 1, dtype=np.int64)
-    np.cumsum(in_prev.astype(np.int64) + in_next, out=indptr[1:])
-    indices = np.empty(int(indptr[-1]), dtype=np.int64)
-    vals = np.empty(indices.size)
-    at_prev = indptr[:-1][in_prev]
-    at_next = (indptr[:-1] + in_prev)[in_next]
-    indices[at_prev] = k_prev[in_prev] * n + ii[in_prev]
-    vals[at_prev] = sg[in_prev]
-    indices[at_next] = k_next[in_next] * n + ii[in_next]
-    vals[at_next] = -sg[in_next]
     frozen_prev = np.where(in_prev, 0.0, delta[np.clip(a - 1, 0, N - 1), ii])
     frozen_next = np.where(in_next, 0.0, delta[np.clip(b, 0, N - 1), ii])
     # -sg * (x_next - x_prev) <= sg*const  ->  move frozen terms: +sg*frozen_next - sg*frozen_prev
     rhs = rhs + sg * frozen_next - sg * frozen_prev
-    M = csr(vals, indices, indptr, (ss.size, K * n))
     is_hold = hold[ss, ii]
     # For a hold the row reads x_prev - x_next = frozen_next - frozen_prev  (rhs with const 0).
-    return select(M, rows=~is_hold), rhs[~is_hold], select(M, rows=is_hold), rhs[is_hold]
+
+    def rows(sel: np.ndarray) -> sp.csr_matrix:
+        """The rows sel (in order): +sg at x_prev (if in the window), then -sg at x_next (if
+        in the window); built per kind rather than selected from one matrix (half the time)."""
+        p_in, n_in = in_prev[sel], in_next[sel]
+        kp, col, sgn = k_prev[sel], ii[sel], sg[sel]
+        indptr = np.zeros(kp.size + 1, dtype=np.int64)
+        np.cumsum(p_in.astype(np.int64) + n_in, out=indptr[1:])
+        indices = np.empty(int(indptr[-1]), dtype=np.int64)
+        vals = np.empty(indices.size)
+        at_prev = indptr[:-1][p_in]
+        at_next = (indptr[:-1] + p_in)[n_in]
+        indices[at_prev] = kp[p_in] * n + col[p_in]
+        vals[at_prev] = sgn[p_in]
+        indices[at_next] = (kp[n_in] + 1) * n + col[n_in]
+        vals[at_next] = -sgn[n_in]
+        return csr(vals, indices, indptr, (kp.size, K * n))
+
+    return rows(~is_hold), rhs[~is_hold], rows(is_hold), rhs[is_hold]
 
 
 def solve_points(
