@@ -33,7 +33,7 @@ from solver.lp.chains import reduce_chains, solver_bounds
 from solver.lp.direction import DIR_TOL, StepRules, step_bounds
 from solver.lp.fastpath import ReducedRHS, ReducedRows
 from solver.lp.separable import solve_l1_split
-from solver.lp.sparse_rows import csr, nonempty, select
+from solver.lp.sparse_rows import csr, select
 
 # Windows of this many points or more (a whole face pass or drilling section under an idle
 # rule) are nearly always relaxed: phase 1 runs first and decides, instead of an infeasible
@@ -344,11 +344,21 @@ def _without(
     """Rows M d (relation) rhs with the fixed variables moved to the right-hand side: the rows
     that keep a free variable (over the free ones) with their rhs, and the rhs left on the rows
     that lost every variable (relation 0 (relation) rhs_left)."""
-    Mf = select(M, cols=free)
-    # free entries of x count as 0 (in each row the fixed terms add up in the same order)
-    r2 = rhs - M @ np.where(fixed, x, 0.0)
-    has = nonempty(Mf)
-    return select(Mf, rows=has), r2[has], r2[~has]
+    indptr, indices, data = M.indptr, M.indices, M.data
+    nrows = M.shape[0]
+    row_of = np.repeat(np.arange(nrows), np.diff(indptr))
+    keep = free[indices]
+    # the fixed terms of each row, added in the row's order (M @ x with the free entries of x
+    # at 0 adds the same terms in the same order, and zeros)
+    out = ~keep
+    r2 = rhs - np.bincount(row_of[out], weights=data[out] * x[indices[out]], minlength=nrows)
+    counts = np.bincount(row_of[keep], minlength=nrows)
+    has = counts > 0
+    new_ptr = np.zeros(int(has.sum()) + 1, dtype=np.int64)
+    np.cumsum(counts[has], out=new_ptr[1:])
+    number = np.cumsum(free) - 1  # the free variables renumbered in order
+    Mf = csr(data[keep], number[indices[keep]], new_ptr, (new_ptr.size - 1, int(free.sum())))
+    return Mf, r2[has], r2[~has]
 
 
 def _phase1_reduced(
