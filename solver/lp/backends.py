@@ -43,8 +43,10 @@ even when R^T R is singular.
 
 from __future__ import annotations
 
+import threading
 import warnings
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -582,6 +584,35 @@ def _split_columns(
     return c, A, row_lo, row_up, lb, ub
 
 
+_HIGHS_OBJECTS = threading.local()
+
+
+def _highs_object(presolve: bool) -> Any:
+    """This thread's Highs object for the presolve setting, its model cleared (clearModel: the
+    model, basis and solution go, the options stay). Made once per thread and setting: a new
+    one per LP cost ~8 % of HiGHS's time on the face passes' LPs; the same vertices (the
+    10^6-line program's output compared byte for byte)."""
+    key = "on" if presolve else "off"
+    h = getattr(_HIGHS_OBJECTS, key, None)
+    if h is None:
+        h = _hcore._Highs()
+        # output off before anything else, so that no call logs to stdout
+        for name, val in (
+            ("output_flag", False),
+            ("log_to_console", False),
+            ("presolve", key),
+            ("simplex_strategy", 1),  # dual simplex, as linprog's method="highs"
+            ("primal_feasibility_tolerance", TOL),
+            ("dual_feasibility_tolerance", TOL),
+        ):
+            if h.setOptionValue(name, val) == _hcore.HighsStatus.kError:
+                raise SolverError(f"HiGHS rejected option {name}={val!r}")
+        setattr(_HIGHS_OBJECTS, key, h)
+    else:
+        h.clearModel()
+    return h
+
+
 def _run_highs(
     c: np.ndarray,
     A: sp.csc_matrix,
@@ -596,26 +627,15 @@ def _run_highs(
     A: (rows, nz) CSC; bounds may be infinite. Returns z (nz,), or None when HiGHS proves the
     LP infeasible; any other end is a SolverError. The options are the ones linprog passes
     (method="highs": presolve on unless `presolve` is False, dual simplex, feasibility
-    tolerances TOL, no output). A fresh
-    Highs object per call: windows are solved from several threads at once, and HiGHS objects
-    are not shared between threads (its run() releases the GIL).
+    tolerances TOL, no output). One
+    Highs object per thread (`_highs_object`): windows are solved from several threads at once,
+    and HiGHS objects are not shared between threads (its run() releases the GIL).
     """
     assert _hcore is not None
     nz, rows = c.shape[0], A.shape[0]
     indptr = np.ascontiguousarray(A.indptr, dtype=np.int32)
     indices = np.ascontiguousarray(A.indices, dtype=np.int32)
-    h = _hcore._Highs()
-    # output off before anything else, so that no call logs to stdout
-    for key, val in (
-        ("output_flag", False),
-        ("log_to_console", False),
-        ("presolve", "on" if presolve else "off"),
-        ("simplex_strategy", 1),  # dual simplex, as linprog's method="highs"
-        ("primal_feasibility_tolerance", TOL),
-        ("dual_feasibility_tolerance", TOL),
-    ):
-        if h.setOptionValue(key, val) == _hcore.HighsStatus.kError:
-            raise SolverError(f"HiGHS rejected option {key}={val!r}")
+    h = _highs_object(presolve)
     # the overload taking arrays: filling a HighsLp's fields converts every array element by
     # element (5 ms per 700-point window); integrality all continuous (0) rather than an
     # empty array, which HiGHS would read num_col entries from

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -341,3 +343,29 @@ def test_large_l1_stages_in_split_variables_meet_the_epigraph_optimum(seed: int)
     bad = Stage(stage.K, stage.n, stage.weights, None, None, stage.Aeq, bad_beq, stage.G,
                 stage.h, lb, ub)  # fmt: skip
     assert solve_stage(bad, "highs") is None
+
+
+def test_highs_object_reused_gives_what_a_fresh_one_gives() -> None:
+    """One Highs object per thread, its model cleared between LPs: the same vertices as a new
+    object per LP, whatever was solved on it before (here: other windows, infeasible ones and
+    both presolve settings, in a shuffled order)."""
+    stages = [_random_window(seed)[0] for seed in range(12)]
+    stages += [_random_window(seed, K=60)[0] for seed in range(3)]
+    pinned = stages[0]  # every variable pinned away from the equalities' solutions
+    stages.append(replace(pinned, lb=pinned.lb + 1.0, ub=pinned.lb + 1.0))
+
+    def fresh(stage: Stage) -> np.ndarray | None:
+        backends._HIGHS_OBJECTS.__dict__.clear()
+        return solve_stage(stage, "highs")
+
+    ref = [fresh(s) for s in stages]
+    assert ref[-1] is None and all(r is not None for r in ref[:-1])
+    backends._HIGHS_OBJECTS.__dict__.clear()
+    order = list(range(len(stages))) * 2
+    np.random.default_rng(0).shuffle(order)
+    for i in order:
+        got = solve_stage(stages[i], "highs")
+        assert (got is None) == (ref[i] is None)
+        if got is not None:
+            assert np.array_equal(got, ref[i])
+    assert backends._HIGHS_OBJECTS.__dict__  # the objects were kept
