@@ -588,10 +588,10 @@ _HIGHS_OBJECTS = threading.local()
 
 
 def _highs_object(presolve: bool) -> Any:
-    """This thread's Highs object for the presolve setting, its model cleared (clearModel: the
-    model, basis and solution go, the options stay). Made once per thread and setting: a new
-    one per LP cost ~8 % of HiGHS's time on the face passes' LPs; the same vertices (the
-    10^6-line program's output compared byte for byte)."""
+    """This thread's Highs object for the presolve setting, without a model (`_run_highs`
+    clears it after each LP: the model, basis and solution go, the options stay). Made once
+    per thread and setting: a new one per LP cost ~8 % of HiGHS's time on the face passes'
+    LPs; the same vertices (tested, and the 10^6-line program's output byte for byte)."""
     key = "on" if presolve else "off"
     h = getattr(_HIGHS_OBJECTS, key, None)
     if h is None:
@@ -608,8 +608,6 @@ def _highs_object(presolve: bool) -> Any:
             if h.setOptionValue(name, val) == _hcore.HighsStatus.kError:
                 raise SolverError(f"HiGHS rejected option {name}={val!r}")
         setattr(_HIGHS_OBJECTS, key, h)
-    else:
-        h.clearModel()
     return h
 
 
@@ -639,19 +637,23 @@ def _run_highs(
     # the overload taking arrays: filling a HighsLp's fields converts every array element by
     # element (5 ms per 700-point window); integrality all continuous (0) rather than an
     # empty array, which HiGHS would read num_col entries from
-    status = h.passModel(
-        nz, rows, A.nnz, int(_hcore.MatrixFormat.kColwise), int(_hcore.ObjSense.kMinimize),
-        0.0, c, lb, ub, row_lo, row_up, indptr, indices, A.data, np.zeros(nz, dtype=np.int32),
-    )  # fmt: skip
-    if status == _hcore.HighsStatus.kError:
-        raise SolverError("HiGHS rejected the model")
-    h.run()
-    status = h.getModelStatus()
-    if status == _OPTIMAL:
-        return np.asarray(h.getSolution().col_value)
-    if status == _INFEASIBLE:
-        return None
-    raise SolverError(f"HiGHS ended with status {h.modelStatusToString(status)}")
+    try:
+        status = h.passModel(
+            nz, rows, A.nnz, int(_hcore.MatrixFormat.kColwise), int(_hcore.ObjSense.kMinimize),
+            0.0, c, lb, ub, row_lo, row_up, indptr, indices, A.data,
+            np.zeros(nz, dtype=np.int32),
+        )  # fmt: skip
+        if status == _hcore.HighsStatus.kError:
+            raise SolverError("HiGHS rejected the model")
+        h.run()
+        status = h.getModelStatus()
+        if status == _OPTIMAL:
+            return np.array(h.getSolution().col_value)
+        if status == _INFEASIBLE:
+            return None
+        raise SolverError(f"HiGHS ended with status {h.modelStatusToString(status)}")
+    finally:
+        h.clearModel()  # the kept object holds no model between LPs (memory)
 
 
 def _highs_linprog(qp: SparseQP, presolve: bool = True) -> np.ndarray | None:
