@@ -1,23 +1,29 @@
 /* A primal-dual interior-point method for convex QPs whose normal-equation matrix is banded
  * but for a few "hub" variables (module solver.lp._bandqp; solver.lp.bandqp prepares the data).
  *
- *     min 1/2 y^T P y + c^T y   s.t.   C y <= d       (every row of C has one or two entries)
+ *     min 1/2 y^T P y + c^T y (+ fconst)   s.t.   C y <= d   (each row of C: one or two entries)
  *
  * Variables 0 .. nb-1 form the band (every entry of P and of C^T C between two of them lies
  * within bw of the diagonal); nb .. n-1 are the hubs. Each iteration forms
- * M = P + C^T W C + delta I (W = z / s) as a lower band B, its hub columns E (nb x nh) and the
- * hub block F (nh x nh), factors B by a band Cholesky and the Schur complement
- * F - E^T B^-1 E densely, and solves by that, refined against M without delta.
- * Mehrotra's predictor-corrector with one step length for primal and dual.
+ * M = P + C^T W C (W = z / s; P's part assembled once) as a lower band B, its hub columns E
+ * (nb x nh) and the hub block F (nh x nh), factors B = L D L^T (a pivot below eps times its
+ * diagonal becomes delta times it: dynamic regularization), Y = L^-1 E and the Schur
+ * complement F - Y^T D^-1 Y densely, and solves by these (optionally refined against M).
+ * Mehrotra's predictor-corrector with one step length (0.99 of the way to the boundary) for
+ * primal and dual, and a centering step where the corrector's step is short.
+ * Converged: primal and dual residuals within tol of the largest term each sums, and the gap
+ * within gtol (absolute) or tol times the objective with its constant fconst; from there up
+ * to three more iterations for a smaller gap (or gtol / 100 at once).
  *
  * solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, gtol, fconst, maxit, y, eps, delta, stat,
- *       refine)
- *     -> (status, iterations, gap, pres, dres)
- *   pr, pc (p,) int64, pv (p,) float64: the lower triangle of P (pr >= pc), each entry once;
- *   ci (m, 2) int64 (second column -1 where a row has one entry), cv (m, 2) float64, d (m,);
- *   c (n,); y (n,) float64, written. status 0 = converged, 1 = iteration limit, 2 = a
+ *       refine) -> (status, iterations, gap, pres, dres)
+ *   pr, pc (p,) int64, pv (p,) float64: entries of P's lower triangle (pr >= pc; repeated
+ *   entries add); ci (m, 2) int64 (second column -1 where a row has one entry), cv (m, 2)
+ *   float64, d (m,); c (n,); y (n,) float64, written; stat: added to M's diagonal (0 here);
+ *   refine: refinement steps per solve. status 0 = converged, 1 = iteration limit, 2 = a
  *   factorization failed, 3 = the step length collapsed; the caller keeps y only for 0.
- * The loop runs with the GIL released.
+ * normal_entries(...) and join(...): the data's preparation (their docstrings below).
+ * Every index is checked before use; the loops run with the GIL released.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>

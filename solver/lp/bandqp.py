@@ -9,8 +9,11 @@ point. Numbered along the path, the normal-equation matrix R^T R + G^T W G of an
 method is then banded (width ~6 on the face passes) but for a few variables: a hold chain
 merged into one variable (a drilling section's rotary holds) or a rule over a long eliminated
 stretch. Those become "hubs", solved by their Schur complement. An iteration then costs a band
-Cholesky instead of Clarabel's sparse LDL of the whole KKT system (the face passes' windows:
-15.7 ms per stage on Clarabel).
+L D L^T instead of Clarabel's sparse LDL of the whole KKT system: on the 33 face-pass stages
+of a 10^5-line run 7.4 ms per stage (31 iterations) plus ~1 ms here, against 17.5 ms on
+Clarabel, with an objective at least as low as Clarabel's on every one (by 7e-12 to 5e-10
+relative). The objective is scaled to a largest entry of 1 (the same minimizer) and the gap
+tested in its own units, as Clarabel's tolerances (1e-12).
 
 `solve_lsq(stage)` returns the minimizer, or None whenever it does not apply or does not
 certify its answer (another structure, too many hubs, a pinned or crossed bound, no
@@ -41,8 +44,11 @@ MAX_HUBS = 24
 MAX_HUB_ENTRIES = 2_000_000
 TOL = 1e-12
 MAX_ITER = 80
+# dynamic regularization: a pivot below EPS times its diagonal becomes DELTA times it
 EPS = 1e-13
 DELTA = 1e-10
+# refinement steps per solve: none needed on the face passes' stages (1-3 were slower and
+# no more accurate there)
 REFINE = 0
 # The answer is taken only if it meets every row of the stage to this (absolute, the rows'
 # units), as Clarabel's AlmostSolved is.
@@ -54,15 +60,15 @@ class Banded:
     """The stage in the merged, permuted variables y (x = y[group]) of `_bandqp.solve`."""
 
     group: np.ndarray  # (v,) int64: the y of each x, permuted
-    pr: np.ndarray
+    pr: np.ndarray  # (p,) int64, pc (p,) int64, pv (p,): entries of P's lower triangle
     pc: np.ndarray
     pv: np.ndarray
-    ci: np.ndarray  # (m, 2) int64
-    cv: np.ndarray  # (m, 2)
-    d: np.ndarray
-    c: np.ndarray
-    nb: int
-    bw: int
+    ci: np.ndarray  # (m, 2) int64: the variables of each row of C y <= d (-1: none)
+    cv: np.ndarray  # (m, 2): their coefficients
+    d: np.ndarray  # (m,)
+    c: np.ndarray  # (ny,)
+    nb: int  # the band variables 0 .. nb-1, then the hubs
+    bw: int  # the band's half-width
     scale: float  # the objective was divided by it
     fconst: float  # its constant r^T r, divided too
 
