@@ -789,8 +789,9 @@ done:
 
 static PyMethodDef bandqp_methods[] = {
     {"solve", solve, METH_VARARGS,
-     "solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, maxit, y) -> (status, iterations, gap, "
-     "pres, dres): interior-point QP with a banded normal matrix (GIL released)."},
+     "solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, gtol, fconst, maxit, y, eps, delta, stat, "
+     "refine) -> (status, iterations, gap, pres, dres): interior-point QP with a banded "
+     "normal matrix (GIL released)."},
     {"normal_entries", normal_entries, METH_VARARGS,
      "normal_entries(indptr, indices, data, r, group, rows, cols, vals, c): 2 R^T R and "
      "-2 R^T r over the groups."},
