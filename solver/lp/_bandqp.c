@@ -8,19 +8,18 @@
  * M = P + C^T W C (W = z / s; P's part assembled once) as a lower band B, its hub columns E
  * (nb x nh) and the hub block F (nh x nh), factors B = L D L^T (a pivot below eps times its
  * diagonal becomes delta times it: dynamic regularization), Y = L^-1 E and the Schur
- * complement F - Y^T D^-1 Y densely, and solves by these (optionally refined against M).
+ * complement F - Y^T D^-1 Y densely, and solves by these.
  * Mehrotra's predictor-corrector with one step length (0.99 of the way to the boundary) for
  * primal and dual, and a centering step where the corrector's step is short.
  * Converged: primal and dual residuals within tol of the largest term each sums, and the gap
  * within gtol (absolute) or tol times the objective with its constant fconst; from there up
  * to three more iterations for a smaller gap (or gtol / 100 at once).
  *
- * solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, gtol, fconst, maxit, y, eps, delta, stat,
- *       refine) -> (status, iterations, gap, pres, dres)
+ * solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, gtol, fconst, maxit, y, eps, delta)
+ *     -> (status, iterations, gap, pres, dres)
  *   pr, pc (p,) int64, pv (p,) float64: entries of P's lower triangle (pr >= pc; repeated
  *   entries add); ci (m, 2) int64 (second column -1 where a row has one entry), cv (m, 2)
- *   float64, d (m,); c (n,); y (n,) float64, written; stat: added to M's diagonal (0 here);
- *   refine: refinement steps per solve. status 0 = converged, 1 = iteration limit, 2 = a
+ *   float64, d (m,); c (n,); y (n,) float64, written. status 0 = converged, 1 = iteration limit, 2 = a
  *   factorization failed, 3 = the step length collapsed; the caller keeps y only for 0.
  * normal_entries(...) and join(...): the data's preparation (their docstrings below).
  * Every index is checked before use; the loops run with the GIL released.
@@ -49,10 +48,8 @@ typedef struct {
     double *dinv;  /* nb: 1 / L[j, j] */
     double delta;  /* added to a pivot that is not positive enough (dynamic regularization) */
     double eps;    /* pivots below eps times their diagonal get delta */
-    double stat;   /* static regularization added to every diagonal entry */
     double gtol;   /* the gap's tolerance (absolute, in the objective's units as given) */
     double fconst; /* the objective's constant term */
-    int refine;
 } Sys;
 
 static void add_entry(Sys *S, int64_t i, int64_t j, double v)
@@ -83,41 +80,28 @@ static void assemble_p(Sys *S)
     memcpy(S->band0, S->band, len * sizeof(double));
 }
 
-static void assemble(Sys *S, double delta)
+static void assemble(Sys *S)
 {
-    int64_t nb = S->nb, nh = S->nh, bw = S->bw, ld = bw + 1;
+    int64_t nb = S->nb, nh = S->nh, ld = S->bw + 1;
     /* band and E, then F, from band0 (X, between E and F, is rewritten by the factor) */
     memcpy(S->band, S->band0, (size_t)(nb * ld + nb * nh) * sizeof(double));
     memcpy(S->F, S->band0 + (S->F - S->band), (size_t)(nh * nh) * sizeof(double));
-    double *band = S->band;
     for (int64_t r = 0; r < S->m; r++) {
         int64_t i = S->ci[2 * r], j = S->ci[2 * r + 1];
         double a = S->cv[2 * r], b = S->cv[2 * r + 1], w = S->W[r];
-        if (j < 0) {
-            if (i < nb) band[i * ld] += w * a * a;
-            else add_entry(S, i, i, w * a * a);
-        } else if (i < nb && j < nb) { /* the common row: both in the band */
-            int64_t lo = i < j ? i : j, hi = i < j ? j : i;
-            band[i * ld] += w * a * a;
-            band[j * ld] += w * b * b;
-            band[lo * ld + (hi - lo)] += w * a * b;
-        } else {
-            add_entry(S, i, i, w * a * a);
+        add_entry(S, i, i, w * a * a);
+        if (j >= 0) {
             add_entry(S, j, j, w * b * b);
             add_entry(S, i, j, w * a * b);
         }
     }
-    for (int64_t k = 0; k < nb; k++) band[k * ld] += delta;
-    for (int64_t h = 0; h < nh; h++) S->F[h * nh + h] += delta;
 }
 
 /* in place: band -> L D L^T, L unit lower (its strict part in the band's places), the
    reciprocal pivots in dinv. A pivot that elimination has left below eps times the matrix's
    own diagonal (a direction only rounding keeps positive) becomes delta times that diagonal:
-   dynamic regularization, whose error the refinement against M removes. 0 on success. */
-static inline __attribute__((always_inline)) int band_ldl_impl(double *A, double *dinv,
-                                                               int64_t nb, int64_t bw,
-                                                               double eps, double delta)
+   dynamic regularization. 0 on success. */
+static int band_ldl(double *A, double *dinv, int64_t nb, int64_t bw, double eps, double delta)
 {
     int64_t ld = bw + 1;
     for (int64_t j = 0; j < nb; j++) {
@@ -148,8 +132,7 @@ static inline __attribute__((always_inline)) int band_ldl_impl(double *A, double
 }
 
 /* x <- L^-1 x (unit L), row by row: each row's terms are independent but for the last */
-static inline __attribute__((always_inline)) void band_forward_impl(const double *L, int64_t nb,
-                                                                    int64_t bw, double *x)
+static void band_forward(const double *L, int64_t nb, int64_t bw, double *x)
 {
     int64_t ld = bw + 1;
     for (int64_t i = 1; i < nb; i++) {
@@ -161,8 +144,7 @@ static inline __attribute__((always_inline)) void band_forward_impl(const double
 }
 
 /* x <- L^-T x (unit L) */
-static inline __attribute__((always_inline)) void band_backward_impl(const double *L, int64_t nb,
-                                                                     int64_t bw, double *x)
+static void band_backward(const double *L, int64_t nb, int64_t bw, double *x)
 {
     int64_t ld = bw + 1;
     for (int64_t j = nb - 2; j >= 0; j--) {
@@ -172,44 +154,6 @@ static inline __attribute__((always_inline)) void band_backward_impl(const doubl
         for (int64_t i = j + 1; i <= last; i++) s += col[i - j] * x[i];
         x[j] -= s;
     }
-}
-
-/* The band kernels compiled for each half-width up to 8 (the face passes' are 5 and 6): with
-   a constant width the inner loops unroll. Wider bands take the generic code. */
-#define BW_CASES(CALL)                                                                       \
-    switch (bw) {                                                                            \
-    case 1: CALL(1); break;                                                                  \
-    case 2: CALL(2); break;                                                                  \
-    case 3: CALL(3); break;                                                                  \
-    case 4: CALL(4); break;                                                                  \
-    case 5: CALL(5); break;                                                                  \
-    case 6: CALL(6); break;                                                                  \
-    case 7: CALL(7); break;                                                                  \
-    case 8: CALL(8); break;                                                                  \
-    default: CALL(bw); break;                                                                \
-    }
-
-static int band_ldl(double *A, double *dinv, int64_t nb, int64_t bw, double eps, double delta)
-{
-    int out = 0;
-#define LDL(W) out = band_ldl_impl(A, dinv, nb, W, eps, delta)
-    BW_CASES(LDL)
-#undef LDL
-    return out;
-}
-
-static void band_forward(const double *L, int64_t nb, int64_t bw, double *x)
-{
-#define FWD(W) band_forward_impl(L, nb, W, x)
-    BW_CASES(FWD)
-#undef FWD
-}
-
-static void band_backward(const double *L, int64_t nb, int64_t bw, double *x)
-{
-#define BWD(W) band_backward_impl(L, nb, W, x)
-    BW_CASES(BWD)
-#undef BWD
 }
 
 /* Y <- L^-1 Y for nh columns at once (row-major nb x nh): independent chains side by side */
@@ -339,34 +283,6 @@ static void ct_times_add(const Sys *S, const double *u, double *out)
     }
 }
 
-static double norm_inf(const double *v, int64_t n);
-
-/* x = M^-1 rhs, refined against M without delta: (P + C^T W C) x = rhs */
-static void kkt_solve(Sys *S, const double *rhs, double *x, double *work_n, double *work_m,
-                      int refine)
-{
-    int64_t n = S->n;
-    memcpy(x, rhs, (size_t)n * sizeof(double));
-    solve_factored(S, x);
-    double scale = norm_inf(rhs, n), last = INFINITY;
-    for (int it = 0; it < refine; it++) {
-        p_times(S, x, work_n);
-        c_times(S, x, work_m);
-        for (int64_t r = 0; r < S->m; r++) work_m[r] *= S->W[r];
-        ct_times_add(S, work_m, work_n);
-        double big = 0.0;
-        for (int64_t i = 0; i < n; i++) {
-            work_n[i] = rhs[i] - work_n[i];
-            if (fabs(work_n[i]) > big) big = fabs(work_n[i]);
-        }
-        /* refined while it gains: to rounding of the right-hand side */
-        if (big <= 1e-15 * scale || big >= 0.5 * last) break;
-        last = big;
-        solve_factored(S, work_n);
-        for (int64_t i = 0; i < n; i++) x[i] += work_n[i];
-    }
-}
-
 static double max_step(const double *v, const double *dv, int64_t m)
 {
     /* v + a dv >= 0 for every i; a division only where the step shrinks */
@@ -393,24 +309,23 @@ static Outcome run(Sys *S, double tol, int maxit, double *y)
 {
     Outcome out = {2, 0, 0.0, 0.0, 0.0};
     int64_t n = S->n, m = S->m;
-    double *buf = calloc((size_t)(9 * m + 7 * n), sizeof(double));
+    double *buf = calloc((size_t)(8 * m + 6 * n), sizeof(double));
     if (!buf) return out;
     double *s = buf, *z = s + m, *rp = z + m, *ds = rp + m, *dz = ds + m, *rc = dz + m,
-           *wm = rc + m, *wm2 = wm + m, *sinv = wm2 + m;
-    double *rd = sinv + m, *dy = rd + n, *r1 = dy + n, *wn = r1 + n, *wn2 = wn + n, *py = wn2 + n,
+           *wm2 = rc + m, *sinv = wm2 + m;
+    double *rd = sinv + m, *dy = rd + n, *r1 = dy + n, *wn2 = r1 + n, *py = wn2 + n,
            *ysave = py + n;
-    const double delta = S->stat;
-    const int refine = S->refine;
     double nd = 1.0 + norm_inf(S->d, m), nc = 1.0 + norm_inf(S->c, n);
 
     assemble_p(S);
     /* start: (P + C^T C) y = -c + C^T d, then slacks shifted positive, duals 1 */
     for (int64_t r = 0; r < m; r++) S->W[r] = 1.0;
-    assemble(S, delta);
+    assemble(S);
     if (factor(S) < 0) goto done;
     for (int64_t i = 0; i < n; i++) r1[i] = -S->c[i];
     ct_times_add(S, S->d, r1);
-    kkt_solve(S, r1, y, wn, wm, refine);
+    memcpy(y, r1, (size_t)n * sizeof(double));
+    solve_factored(S, y);
     c_times(S, y, s);
     double smin = INFINITY;
     for (int64_t r = 0; r < m; r++) {
@@ -478,7 +393,7 @@ static Outcome run(Sys *S, double tol, int maxit, double *y)
             sinv[r] = 1.0 / s[r]; /* the iteration's one division per row */
             S->W[r] = z[r] * sinv[r];
         }
-        assemble(S, delta);
+        assemble(S);
         if (factor(S) < 0) {
             out.status = 2;
             break;
@@ -499,7 +414,8 @@ static Outcome run(Sys *S, double tol, int maxit, double *y)
             for (int64_t r = 0; r < m; r++) wm2[r] = -(z[r] * rp[r] - rc[r]) * sinv[r];
             for (int64_t i = 0; i < n; i++) r1[i] = -rd[i];
             ct_times_add(S, wm2, r1);
-            kkt_solve(S, r1, dy, wn, wm, refine);
+            memcpy(dy, r1, (size_t)n * sizeof(double));
+            solve_factored(S, dy);
             c_times(S, dy, ds);
             for (int64_t r = 0; r < m; r++) {
                 ds[r] = -rp[r] - ds[r];
@@ -558,12 +474,11 @@ static PyObject *solve(PyObject *self, PyObject *args)
 {
     PyObject *o[8];
     long long nb, bw;
-    double tol, gtol, fconst, eps, dyn, stat;
-    int maxit, refine;
+    double tol, gtol, fconst, eps, dyn;
+    int maxit;
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOOOLLdddiOdddi", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
-                          &o[6], &nb, &bw, &tol, &gtol, &fconst, &maxit, &o[7], &eps, &dyn,
-                          &stat, &refine))
+    if (!PyArg_ParseTuple(args, "OOOOOOOLLdddiOdd", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &nb, &bw, &tol, &gtol, &fconst, &maxit, &o[7], &eps, &dyn))
         return NULL;
     static const char *names[8] = {"pr", "pc", "pv", "ci", "cv", "d", "c", "y"};
     static const char kinds[8] = {'i', 'i', 'f', 'i', 'f', 'f', 'f', 'f'};
@@ -629,10 +544,8 @@ static PyObject *solve(PyObject *self, PyObject *args)
     S.band0 = S.dinv + nb;
     S.eps = eps;
     S.delta = dyn;
-    S.stat = stat;
     S.gtol = gtol;
     S.fconst = fconst;
-    S.refine = refine;
     Outcome res;
     double *y = v[7].buf;
     Py_BEGIN_ALLOW_THREADS
@@ -789,9 +702,9 @@ done:
 
 static PyMethodDef bandqp_methods[] = {
     {"solve", solve, METH_VARARGS,
-     "solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, gtol, fconst, maxit, y, eps, delta, stat, "
-     "refine) -> (status, iterations, gap, pres, dres): interior-point QP with a banded "
-     "normal matrix (GIL released)."},
+     "solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, gtol, fconst, maxit, y, eps, delta) -> "
+     "(status, iterations, gap, pres, dres): interior-point QP with a banded normal matrix "
+     "(GIL released)."},
     {"normal_entries", normal_entries, METH_VARARGS,
      "normal_entries(indptr, indices, data, r, group, rows, cols, vals, c): 2 R^T R and "
      "-2 R^T r over the groups."},

@@ -34,8 +34,6 @@ try:  # the compiled method (solver/lp/_bandqp.c); without it every stage goes t
 except ImportError:  # pragma: no cover - only in an unbuilt source tree
     _bandqp = None
 
-# False: every stage goes to Clarabel (comparisons)
-ENABLED = True
 # Band half-width the hubs are chosen for, and the most hubs (each costs a band solve per
 # factorization and a row of the dense Schur complement).
 BAND = 8
@@ -47,9 +45,6 @@ MAX_ITER = 80
 # dynamic regularization: a pivot below EPS times its diagonal becomes DELTA times it
 EPS = 1e-13
 DELTA = 1e-10
-# refinement steps per solve: none needed on the face passes' stages (1-3 were slower and
-# no more accurate there)
-REFINE = 0
 # The answer is taken only if it meets every row of the stage to this (absolute, the rows'
 # units), as Clarabel's AlmostSolved is.
 FEAS_TOL = 1e-9
@@ -208,7 +203,7 @@ def solve_banded(b: Banded) -> tuple[np.ndarray | None, int]:
     # the gap's tolerance in the objective's own units, as Clarabel's (1e-12)
     status, iterations, _, _, _ = _bandqp.solve(b.pr, b.pc, b.pv, b.ci, b.cv, b.d, b.c, b.nb,
                                                 b.bw, TOL, TOL / b.scale, b.fconst, MAX_ITER,
-                                                y, EPS, DELTA, 0.0, REFINE)  # fmt: skip
+                                                y, EPS, DELTA)  # fmt: skip
     return (y if status == 0 else None), iterations
 
 
@@ -217,7 +212,7 @@ def solve_lsq(R: sp.csr_matrix, r: np.ndarray, H: sp.csr_matrix, g: np.ndarray,
               ub: np.ndarray) -> np.ndarray | None:  # fmt: skip
     """min ||R x - r||^2 s.t. H x = g, G x <= h, lb <= x <= ub: x (v,), or None (see the
     module docstring)."""
-    if not ENABLED or _bandqp is None:
+    if _bandqp is None:
         return None
     b = prepare(R, r, H, g, G, h, lb, ub)
     if b is None:

@@ -311,12 +311,12 @@ def _l1_determined(
     ):
         return None
     free = ~fixed
-    Gf, hf, h_left = _without(G, h, fixed, free, xv)
-    Hf, gf, g_left = _without(H, g, fixed, free, xv)
+    Gf, hf, h_left = _without(G, h, free, xv)
+    Hf, gf, g_left = _without(H, g, free, xv)
     if np.any(h_left < -tol) or np.any(np.abs(g_left) > tol):
         return None  # the fixed values break a direction rule between them
     rows = ~det[row_point]
-    Ef, ef, _ = _without(select(Ept, rows=rows), rhs[rows], fixed, free, xv)
+    Ef, ef, _ = _without(select(Ept, rows=rows), rhs[rows], free, xv)
     v = int(free.sum())
     if v == 0:
         return xv  # every variable fixed, and no rule or bound broken (checked above)
@@ -339,11 +339,11 @@ def _l1_determined(
 
 
 def _without(
-    M: sp.csr_matrix, rhs: np.ndarray, fixed: np.ndarray, free: np.ndarray, x: np.ndarray
+    M: sp.csr_matrix, rhs: np.ndarray, free: np.ndarray, x: np.ndarray
 ) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
-    """Rows M d (relation) rhs with the fixed variables moved to the right-hand side: the rows
-    that keep a free variable (over the free ones) with their rhs, and the rhs left on the rows
-    that lost every variable (relation 0 (relation) rhs_left)."""
+    """Rows M d (relation) rhs with the fixed variables (~free, at their values in x) moved to
+    the right-hand side: the rows that keep a free variable (over the free ones) with their rhs,
+    and the rhs left on the rows that lost every variable (relation 0 (relation) rhs_left)."""
     indptr, indices, data = M.indptr, M.indices, M.data
     nrows = M.shape[0]
     row_of = np.repeat(np.arange(nrows), np.diff(indptr))

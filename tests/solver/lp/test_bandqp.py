@@ -240,11 +240,11 @@ def test_kernel_rejects_entries_outside_the_band() -> None:
     cv = np.array([[1.0, -1.0]])
     with pytest.raises(ValueError, match="band"):
         _bandqp.solve(pr, pc, pv, ci, cv, np.ones(1), np.ones(n), n, 2, 1e-12, 1e-12, 0.0, 10, y,
-                      1e-13, 1e-10, 0.0, 0)  # fmt: skip
+                      1e-13, 1e-10)  # fmt: skip
     with pytest.raises(ValueError, match="band or range"):
         _bandqp.solve(pr[:0], pc[:0], pv[:0], np.array([[0, 12]], dtype=np.int64), cv,
-                      np.ones(1), np.ones(n), n, 2, 1e-12, 1e-12, 0.0, 10, y, 1e-13, 1e-10, 0.0,
-                      0)  # fmt: skip
+                      np.ones(1), np.ones(n), n, 2, 1e-12, 1e-12, 0.0, 10, y, 1e-13,
+                      1e-10)  # fmt: skip
 
 
 def test_normal_entries_against_scipy() -> None:
