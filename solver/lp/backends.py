@@ -23,7 +23,8 @@ Backends:
   epigraph LP written straight into column-wise form (`_epigraph_rows`); the same model and
   HiGHS build as linprog, so the same vertex (bit for bit), 41 -> 28 ms per 700-point window.
   Stages of SPLIT_FORM_MIN+ variables go in split variables instead (`_split_columns`: no
-  epigraph rows; the same optimal value, possibly another vertex of a degenerate optimal face).
+  epigraph rows; the same optimal value, possibly another vertex of a degenerate optimal face),
+  first without presolve (3.3x faster on the face passes' stages; see NO_PRESOLVE_FIRST_MAX).
   Where those bindings are missing, through linprog itself.
   HiGHS' QP solver is not used for the LSQ stage (phase 1 of the relaxed problem): that stage
   goes to `bandqp` (a banded interior-point method for stages whose rows link two variables,
@@ -85,6 +86,12 @@ SPLIT_FORM_MIN = 400
 # it HiGHS ends at other vertices of their degenerate optima (corrections moved by up to 9e-3
 # at equal objective) and is no faster.
 PRESOLVE_MIN = 200
+# Split-form L1 stages of up to this many variables are tried without presolve first, and
+# only an optimum found so is taken (anything else goes to HiGHS with presolve, which
+# decides). On the face passes' stages (700-1,100 variables) presolve took most of HiGHS's
+# time: 3.3 -> 1.0 ms each on a 10^5-line run's 17, the same vertex to 1e-14 on 16 of them;
+# the 17th ended "Unknown" without presolve (a row 2.5e-8 off) and goes to presolve.
+NO_PRESOLVE_FIRST_MAX = 20_000
 # Least-squares stages with this many difference equalities (holds) or more have them
 # substituted out before Clarabel (`substitution`); a face pass's ~100 are not worth it (its
 # captured stages: 14.7 ms per stage substituted, 14.2-16.9 ms whole).
@@ -201,7 +208,12 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
     if backend == "highs" and stage.weights is not None and _hcore is not None:
         v = stage.K * stage.n
         if v >= SPLIT_FORM_MIN:
-            z = _run_highs(*_split_columns(stage))
+            lp_form = _split_columns(stage)
+            # without presolve first (see NO_PRESOLVE_FIRST_MAX); only its optimum is taken
+            z = (_run_highs(*lp_form, presolve=False, optimal_only=True)
+                 if v <= NO_PRESOLVE_FIRST_MAX else None)  # fmt: skip
+            if z is None:
+                z = _run_highs(*lp_form)
             return None if z is None else _clip(z[:v] - z[v:], stage)
         # the epigraph LP straight into HiGHS' column-wise form (no SparseQP in between);
         # small ones without presolve (see PRESOLVE_MIN)
@@ -619,13 +631,15 @@ def _run_highs(
     lb: np.ndarray,
     ub: np.ndarray,
     presolve: bool = True,
+    optimal_only: bool = False,
 ) -> np.ndarray | None:
     """min c^T z  s.t.  row_lo <= A z <= row_up, lb <= z <= ub by HiGHS (scipy's bindings).
 
     A: (rows, nz) CSC; bounds may be infinite. Returns z (nz,), or None when HiGHS proves the
-    LP infeasible; any other end is a SolverError. The options are the ones linprog passes
-    (method="highs": presolve on unless `presolve` is False, dual simplex, feasibility
-    tolerances TOL, no output). One
+    LP infeasible; any other end is a SolverError. With `optimal_only`, None for every end but
+    an optimum (a first try, whose caller then solves the LP again with presolve). The options
+    are the ones linprog passes (method="highs": presolve on unless `presolve` is False, dual
+    simplex, feasibility tolerances TOL, no output). One
     Highs object per thread (`_highs_object`): windows are solved from several threads at once,
     and HiGHS objects are not shared between threads (its run() releases the GIL).
     """
@@ -649,6 +663,8 @@ def _run_highs(
         status = h.getModelStatus()
         if status == _OPTIMAL:
             return np.array(h.getSolution().col_value)
+        if optimal_only:
+            return None
         if status == _INFEASIBLE:
             return None
         raise SolverError(f"HiGHS ended with status {h.modelStatusToString(status)}")

@@ -369,3 +369,72 @@ def test_highs_object_reused_gives_what_a_fresh_one_gives() -> None:
         if got is not None:
             assert np.array_equal(got, ref[i])
     assert backends._HIGHS_OBJECTS.__dict__  # the objects were kept
+
+
+@pytest.mark.skipif(backends._hcore is None, reason="scipy's HiGHS bindings not found")
+def test_split_stages_try_without_presolve_and_leave_other_ends_to_presolve(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A split-form stage is first solved without presolve, and only that run's optimum is
+    taken: any other end (here forced, as HiGHS's "Unknown" on a face pass) goes to HiGHS with
+    presolve, whose answer is the stage's; above NO_PRESOLVE_FIRST_MAX presolve goes first."""
+    stage, _, _ = _random_window(3, K=140)
+    v = stage.K * stage.n
+    assert backends.SPLIT_FORM_MIN <= v <= backends.NO_PRESOLVE_FIRST_MAX
+    calls: list[tuple[bool, bool]] = []
+    real = backends._run_highs
+
+    def record(*args: object, presolve: bool = True, optimal_only: bool = False) -> object:
+        calls.append((presolve, optimal_only))
+        return real(*args, presolve=presolve, optimal_only=optimal_only)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(backends, "_run_highs", record)
+    first = solve_stage(stage, "highs")
+    assert calls == [(False, True)] and first is not None
+    z_on = real(*backends._split_columns(stage))
+    assert z_on is not None
+    with_presolve = backends._clip(z_on[:v] - z_on[v:], stage)
+    assert _l1(stage, first) == pytest.approx(_l1(stage, with_presolve), rel=1e-9, abs=1e-12)
+
+    calls.clear()
+
+    def fail_first(*args: object, presolve: bool = True, optimal_only: bool = False) -> object:
+        calls.append((presolve, optimal_only))
+        if optimal_only:
+            return None  # as a run that ended other than optimal
+        return real(*args, presolve=presolve)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(backends, "_run_highs", fail_first)
+    got = solve_stage(stage, "highs")
+    assert calls == [(False, True), (True, False)]
+    assert got is not None and np.array_equal(got, with_presolve)
+
+    calls.clear()
+    monkeypatch.setattr(backends, "_run_highs", record)
+    monkeypatch.setattr(backends, "NO_PRESOLVE_FIRST_MAX", v - 1)
+    big = solve_stage(stage, "highs")
+    assert calls == [(True, False)] and big is not None and np.array_equal(big, with_presolve)
+
+
+@pytest.mark.skipif(backends._hcore is None, reason="scipy's HiGHS bindings not found")
+def test_highs_optimal_only_returns_none_for_every_other_end() -> None:
+    qp = _random_lp(2)
+    unbounded = SparseQP(
+        np.full(qp.c.size, -1.0), qp.P, qp.Aeq[:0], qp.beq[:0], qp.G[:0], qp.h[:0],
+        np.zeros(qp.c.size), np.full(qp.c.size, np.inf), qp.nd,
+    )  # fmt: skip
+    bad = _random_lp(1, infeasible=True)
+    for lp_qp in (unbounded, bad):
+        A = sp.vstack([lp_qp.G, lp_qp.Aeq], format="csc")
+        s = lp_qp.G.shape[0]
+        args = (lp_qp.c, A, np.concatenate([np.full(s, -np.inf), lp_qp.beq]),
+                np.concatenate([lp_qp.h, lp_qp.beq]), lp_qp.lb, lp_qp.ub)  # fmt: skip
+        assert backends._run_highs(*args, optimal_only=True) is None
+    good = _random_lp(2)
+    A = sp.vstack([good.G, good.Aeq], format="csc")
+    s = good.G.shape[0]
+    args = (good.c, A, np.concatenate([np.full(s, -np.inf), good.beq]),
+            np.concatenate([good.h, good.beq]), good.lb, good.ub)  # fmt: skip
+    z = backends._run_highs(*args, optimal_only=True)
+    ref = backends._highs(good)
+    assert z is not None and ref is not None and np.array_equal(z, ref)
