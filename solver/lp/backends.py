@@ -58,6 +58,7 @@ from scipy.optimize import linprog
 
 from solver.errors import OptionsError, SolverError
 from solver.lp import active_set, bandqp, substitution
+from solver.lp.sparse_rows import vstack
 
 try:
     # The HiGHS bindings scipy's linprog itself calls (scipy >= 1.15). Calling them directly
@@ -579,7 +580,8 @@ def _split_columns(
     the epigraph form is faster). Returns (c, A, row_lo, row_up, lb, ub); A CSC.
     """
     assert stage.weights is not None
-    GA = sp.vstack([stage.G, stage.Aeq], format="csc")
+    # stacked as CSR rows, then one conversion (sp.vstack's format="csc" goes through COO)
+    GA = vstack([stage.G.tocsr(), stage.Aeq.tocsr()]).tocsc()
     if not GA.has_sorted_indices:
         GA = GA.sorted_indices()
     s, nnz = stage.G.shape[0], GA.nnz

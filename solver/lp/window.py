@@ -33,7 +33,7 @@ from solver.lp.chains import reduce_chains, solver_bounds
 from solver.lp.direction import DIR_TOL, StepRules, step_bounds
 from solver.lp.fastpath import ReducedRHS, ReducedRows
 from solver.lp.separable import solve_l1_split
-from solver.lp.sparse_rows import csr, select
+from solver.lp.sparse_rows import csr, select, vstack
 
 # Windows of this many points or more (a whole face pass or drilling section under an idle
 # rule) are nearly always relaxed: phase 1 runs first and decides, instead of an infeasible
@@ -213,7 +213,7 @@ def solve_points(
         # rules; a slab of half-width tau around the phase-1 values is always feasible.
         phase2 = Stage(
             K, n, w, None, None, H, g,
-            sp.vstack([G, Ept, -Ept], format="csr"),
+            vstack([G, Ept, -Ept]),
             np.concatenate([h, reached + data.tau, -reached + data.tau]), lb, ub,
         )  # fmt: skip
         d2 = solve_l1_split(phase2, backend)
@@ -221,7 +221,7 @@ def solve_points(
         # the reduced phase 1 left its eliminated variables at 0: complete them (any feasible
         # values do: the kept ones fix the residual)
         fix = sp.identity(v, format="csr")[np.flatnonzero(kept1)]
-        fill = Stage(K, n, w, None, None, sp.vstack([fix, H], format="csr"),
+        fill = Stage(K, n, w, None, None, vstack([fix, H]),
                      np.concatenate([d1[kept1], g]), G, h, lb, ub)  # fmt: skip
         full = solve_l1_split(fill, backend)
         if full is None:
@@ -256,7 +256,7 @@ def _solve_l1(
         d = _l1_determined(data, idx, Ept, rhs, row_point, G, h, H, g, lb, ub, backend)
         if d is not None:
             return d
-    stage = Stage(K, n, np.tile(data.w, K), None, None, sp.vstack([Ept, H], format="csr"),
+    stage = Stage(K, n, np.tile(data.w, K), None, None, vstack([Ept, H]),
                   np.concatenate([rhs, g]), G, h, lb, ub)  # fmt: skip
     return solve_l1_split(stage, backend)
 
@@ -321,7 +321,7 @@ def _l1_determined(
     if v == 0:
         return xv  # every variable fixed, and no rule or bound broken (checked above)
     stage = Stage(v, 1, np.tile(data.w, K)[free], None, None,
-                  sp.vstack([Ef, Hf], format="csr"), np.concatenate([ef, gf]), Gf, hf,
+                  vstack([Ef, Hf]), np.concatenate([ef, gf]), Gf, hf,
                   lb[free], ub[free])  # fmt: skip
     z = solve_l1_split(stage, backend)
     if z is None and hf.size:
