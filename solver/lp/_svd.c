@@ -5,6 +5,10 @@
  * numpy.linalg.svd(M, full_matrices=False) gives them (up to the signs of singular vectors,
  * and U's columns for zero singular values, which are left zero). With U = None only s.
  *
+ * gram_det(M, out): det(M_g M_g^T) for every M_g (m x n, m <= n <= 8), by Gaussian
+ * elimination with partial pivoting of the Gram matrix, as numpy.linalg.det(M M^T) computes it
+ * (to rounding).
+ *
  * One-sided Jacobi (Hestenes): rotations orthogonalize the columns of M^T (m <= n) or of M
  * (m > n); a pair is rotated while |x_i . x_j| > 1e-15 sqrt(|x_i|^2 |x_j|^2). It computes
  * small singular values to high relative accuracy, and for these sizes it is several times
@@ -167,8 +171,82 @@ done:
     return result;
 }
 
+/* det(M_g M_g^T) of one m x n matrix (m <= n): its Gram matrix, then Gaussian elimination
+   with partial pivoting (the product of the pivots, signed by the row exchanges) */
+static double gram_det_one(const double *M, int m, int n)
+{
+    double A[DIM * DIM];
+    for (int i = 0; i < m; i++)
+        for (int j = 0; j <= i; j++) {
+            double t = 0.0;
+            for (int c = 0; c < n; c++) t += M[i * n + c] * M[j * n + c];
+            A[i * m + j] = t;
+            A[j * m + i] = t;
+        }
+    double det = 1.0;
+    for (int c = 0; c < m; c++) {
+        int p = c;
+        for (int r = c + 1; r < m; r++)
+            if (fabs(A[r * m + c]) > fabs(A[p * m + c])) p = r;
+        if (A[p * m + c] == 0.0) return 0.0;
+        if (p != c) {
+            for (int t = 0; t < m; t++) {
+                double x = A[c * m + t];
+                A[c * m + t] = A[p * m + t];
+                A[p * m + t] = x;
+            }
+            det = -det;
+        }
+        double piv = A[c * m + c];
+        det *= piv;
+        for (int r = c + 1; r < m; r++) {
+            double f = A[r * m + c] / piv;
+            for (int t = c + 1; t < m; t++) A[r * m + t] -= f * A[c * m + t];
+        }
+    }
+    return det;
+}
+
+static PyObject *gram_det(PyObject *self, PyObject *args)
+{
+    PyObject *Mo, *oo;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OO", &Mo, &oo)) return NULL;
+    Py_buffer Mv, ov;
+    if (view(Mo, &Mv, 3, 0, "M") < 0) return NULL;
+    if (view(oo, &ov, 1, 1, "out") < 0) {
+        PyBuffer_Release(&Mv);
+        return NULL;
+    }
+    PyObject *result = NULL;
+    Py_ssize_t G = Mv.shape[0], m = Mv.shape[1], n = Mv.shape[2];
+    if (m < 1 || m > n || m > DIM || n > DIM) {
+        PyErr_Format(PyExc_ValueError, "M: m x n matrices, 1 <= m <= n <= %d", DIM);
+        goto done;
+    }
+    if (ov.shape[0] != G) {
+        PyErr_SetString(PyExc_ValueError, "out: (G,) for M (G, m, n)");
+        goto done;
+    }
+    {
+        const double *M = Mv.buf;
+        double *out = ov.buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t g = 0; g < G; g++) out[g] = gram_det_one(M + g * m * n, (int)m, (int)n);
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&Mv);
+    PyBuffer_Release(&ov);
+    return result;
+}
+
 static PyMethodDef svd_methods[] = {
     {"svd", svd, METH_VARARGS, "svd(M, U or None, s): batched thin SVD (GIL released)."},
+    {"gram_det", gram_det, METH_VARARGS,
+     "gram_det(M, out): det(M_g M_g^T) of each m x n M_g, m <= n <= 8 (GIL released)."},
     {NULL, NULL, 0, NULL},
 };
 

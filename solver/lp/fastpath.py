@@ -784,8 +784,14 @@ def small_svd(M: np.ndarray, compute_uv: bool = True) -> tuple[np.ndarray | None
 
 
 def _gram_det(M: np.ndarray) -> np.ndarray:
-    """det(M M^T) (G,) of stacks M (G, m, n), m <= n."""
-    return np.linalg.det(np.einsum("gin,gjn->gij", M, M))
+    """det(M M^T) (G,) of stacks M (G, m, n), m <= n: compiled for m, n <= 8 (0.03 instead of
+    0.35-0.7 us per point: numpy's einsum and batched det), else numpy."""
+    G, m, n = M.shape
+    if _svd is None or not (1 <= m <= n <= 8):
+        return np.linalg.det(np.einsum("gin,gjn->gij", M, M))
+    out = np.empty(G)
+    _svd.gram_det(np.ascontiguousarray(M, dtype=float), out)
+    return out
 
 
 def _row_subsets(M: np.ndarray, r: int, floor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -177,10 +177,11 @@ def solve_points(
     w = np.tile(data.w, K)
     lb = data.lower[idx].reshape(-1)
     ub = data.upper[idx].reshape(-1)
-    empty = sp.csr_matrix((0, v))
     if window is not None:
         G, h, H, g = _direction_rows(data, window[0], window[1], delta)
     else:
+        empty = csr(np.zeros(0), np.zeros(0, dtype=np.int32), np.zeros(1, dtype=np.int32),
+                    (0, v))  # fmt: skip
         G, h, H, g = empty, np.zeros(0), empty, np.zeros(0)
     Ept, tpt, row_point = _point_rows(data, idx, data.target[idx])
     if K < PHASE1_FIRST:

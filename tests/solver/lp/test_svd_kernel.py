@@ -60,3 +60,38 @@ def test_bad_arrays_are_refused() -> None:
         fp._svd.svd(np.ones((2, 3, 5), dtype=np.float32), None, np.empty((2, 3)))
     with pytest.raises(ValueError, match="up to"):
         fp._svd.svd(np.ones((2, 9, 5)), None, np.empty((2, 5)))
+
+
+GRAM_SHAPES = [(1, 1), (1, 5), (2, 5), (3, 5), (4, 5), (5, 5), (3, 8), (8, 8)]
+
+
+@pytest.mark.parametrize(("m", "n"), GRAM_SHAPES)
+def test_gram_det_equals_numpy(m: int, n: int) -> None:
+    """det(M M^T) against numpy's det of the einsum Gram matrix, to rounding relative to
+    |M|_F^(2m) (the scale the certification compares it with), also for rank-deficient,
+    zero, badly scaled and row-swapping (pivoting) matrices."""
+    rng = np.random.default_rng(100 * m + n)
+    M = rng.normal(size=(600, m, n)) * rng.uniform(1e-3, 1e3, size=(600, 1, 1))
+    M[:20] = 0.0
+    if m > 1:
+        M[20:60, -1] = 0.5 * M[20:60, 0]  # rank deficient
+        M[60:100, 0] *= 1e-4  # a small first pivot: rows exchanged
+    ref = np.linalg.det(np.einsum("gin,gjn->gij", M, M))
+    got = fp._gram_det(M)
+    scale = np.sum(M * M, axis=(1, 2)) ** m
+    assert np.all(np.abs(got - ref) <= 1e-13 * np.maximum(scale, 1e-300))
+    assert np.all(got[:20] == 0.0)
+    # the certification's test decides the same on these
+    assert np.array_equal(got > 1e-10 * scale, ref > 1e-10 * scale)
+
+
+def test_gram_det_refuses_bad_arrays() -> None:
+    with pytest.raises(ValueError):
+        fp._svd.gram_det(np.zeros((4, 3, 2)), np.zeros(4))  # m > n
+    with pytest.raises(ValueError):
+        fp._svd.gram_det(np.zeros((4, 2, 3)), np.zeros(3))
+    with pytest.raises(TypeError):
+        fp._svd.gram_det(np.zeros((4, 2, 3), dtype=np.float32), np.zeros(4))
+    # beyond the kernel's size, numpy
+    M = np.random.default_rng(0).normal(size=(5, 9, 9))
+    np.testing.assert_allclose(fp._gram_det(M), np.linalg.det(np.einsum("gin,gjn->gij", M, M)))
