@@ -20,7 +20,7 @@ Backends:
 * "highs" (default): HiGHS' dual simplex for L1 stages (vertex-exact; 2.3x faster than
   Clarabel end to end on the 10^4-line bench program, same result to 1e-6 relative), called
   through the bindings scipy ships for linprog(method="highs") with linprog's options, the
-  epigraph LP written straight into column-wise form (`_epigraph_rows`); the same model and
+  epigraph LP written straight into row-wise form (`_epigraph_rows`); the same model and
   HiGHS build as linprog, so the same vertex (bit for bit), 41 -> 28 ms per 700-point window.
   Stages of SPLIT_FORM_MIN+ variables go in split variables instead (`_split_columns`: no
   epigraph rows; the same optimal value, possibly another vertex of a degenerate optimal face),
@@ -58,7 +58,7 @@ from scipy.optimize import linprog
 
 from solver.errors import OptionsError, SolverError
 from solver.lp import active_set, bandqp, substitution
-from solver.lp.sparse_rows import vstack
+from solver.lp.sparse_rows import csr, vstack
 
 try:
     # The HiGHS bindings scipy's linprog itself calls (scipy >= 1.15). Calling them directly
@@ -70,7 +70,8 @@ try:
     # banner on stdout when its Highs class is first built.
     from scipy.optimize._highspy import _core as _hcore
 
-    _hcore._Highs, _hcore.MatrixFormat.kColwise, _hcore.ObjSense.kMinimize  # noqa: B018
+    _hcore._Highs, _hcore.MatrixFormat.kColwise, _hcore.MatrixFormat.kRowwise  # noqa: B018
+    _hcore.ObjSense.kMinimize  # noqa: B018
     _OPTIMAL = _hcore.HighsModelStatus.kOptimal
     _INFEASIBLE = _hcore.HighsModelStatus.kInfeasible
 except (ImportError, AttributeError):  # other scipy layouts: through linprog
@@ -216,7 +217,7 @@ def solve_stage(stage: Stage, backend: str = "clarabel") -> np.ndarray | None:
             if z is None:
                 z = _run_highs(*lp_form)
             return None if z is None else _clip(z[:v] - z[v:], stage)
-        # the epigraph LP straight into HiGHS' column-wise form (no SparseQP in between);
+        # the epigraph LP straight into HiGHS' row-wise form (no SparseQP in between);
         # small ones without presolve (see PRESOLVE_MIN)
         z = _run_highs(*_epigraph_rows(stage), presolve=v >= PRESOLVE_MIN)
         return None if z is None else _clip(z[:v], stage)
@@ -512,54 +513,47 @@ def _highs(qp: SparseQP) -> np.ndarray | None:
     return _run_highs(qp.c, A, row_lo, row_up, qp.lb, qp.ub)
 
 
+def _sorted_csr(M: sp.spmatrix) -> sp.csr_matrix:
+    """M as CSR with sorted indices (a sorted copy where they are not: never sorted in place,
+    the stage's matrices are the caller's)."""
+    R = M.tocsr()
+    return R if R.has_sorted_indices else R.sorted_indices()
+
+
 def _epigraph_rows(
     stage: Stage,
-) -> tuple[np.ndarray, sp.csc_matrix, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, sp.csr_matrix, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The L1 stage's epigraph LP in HiGHS' form  min c^T z,  row_lo <= A z <= row_up,
-    lb <= z <= ub,  z = [d, t] (2v,), built column by column (v = K * n).
+    lb <= z <= ub,  z = [d, t] (2v,), built row by row (v = K * n).
 
     Rows: G d <= h (s), d - t <= 0 (v), -d - t <= 0 (v), Aeq d = beq (q): to_sparse_qp's
-    G then Aeq, as `_highs` passes it, so both give the same model entry for entry. Column j of
-    d holds G's column j, +1 at row s + j, -1 at row s + v + j and Aeq's column j; column j of t
-    holds -1 at rows s + j and s + v + j. Written straight into the CSC arrays: 0.4 ms instead
-    of 1.7 ms for to_sparse_qp's block stacking plus 0.24 ms for stacking G on Aeq, on the
-    700-point windows of a 10^5-line run (v = 3500).
-    Returns (c, A, row_lo, row_up, lb, ub); A: (s + 2v + q, 2v) CSC, sorted indices.
+    G then Aeq, as `_highs` passes it, so both give the same model entry for entry. Row s + j
+    holds +1 at d_j and -1 at t_j, row s + v + j -1 at d_j and -1 at t_j; G's and Aeq's rows
+    are copied. Row-wise, so that no transposition of G and Aeq is needed (HiGHS takes either
+    form: the same vertex, bit for bit, on a 10^5-line run's 130 window LPs and in the tests).
+    Returns (c, A, row_lo, row_up, lb, ub); A: (s + 2v + q, 2v) CSR, sorted indices.
     """
     assert stage.weights is not None
     v = stage.K * stage.n
-    # tocsc may return the stage's own matrix: sorted copies, never sorting it in place
-    Gc = stage.G.tocsc()
-    Ac = stage.Aeq.tocsc()
-    Gc = Gc if Gc.has_sorted_indices else Gc.sorted_indices()
-    Ac = Ac if Ac.has_sorted_indices else Ac.sorted_indices()
-    s, q = Gc.shape[0], Ac.shape[0]
-    gn = np.diff(Gc.indptr)
-    an = np.diff(Ac.indptr)
-    d_len = gn + 2 + an
-    indptr = np.zeros(2 * v + 1, dtype=np.int32)
-    indptr[1 : v + 1] = np.cumsum(d_len)
-    indptr[v + 1 :] = indptr[v] + 2 * np.arange(1, v + 1)
-    nnz = int(indptr[-1])
-    indices = np.empty(nnz, dtype=np.int32)
-    data = np.empty(nnz)
-    start = indptr[:v]
-    cols = np.arange(v)
-    # G's entries first in each d column (their rows 0..s-1 come first), then the two epigraph
-    # rows, then Aeq's (rows from s + 2v): sorted within each column like a stacked matrix
-    pos = np.arange(Gc.nnz) + np.repeat(start - Gc.indptr[:-1], gn)
-    indices[pos] = Gc.indices
-    data[pos] = Gc.data
-    pos = start + gn
-    indices[pos], data[pos] = s + cols, 1.0
-    indices[pos + 1], data[pos + 1] = s + v + cols, -1.0
-    pos = np.arange(Ac.nnz) + np.repeat(start + gn + 2 - Ac.indptr[:-1], an)
-    indices[pos] = Ac.indices + s + 2 * v
-    data[pos] = Ac.data
-    tail = indptr[v]
-    indices[tail::2], indices[tail + 1 :: 2] = s + cols, s + v + cols
-    data[tail:] = -1.0
-    A = sp.csc_matrix((data, indices, indptr), shape=(s + 2 * v + q, 2 * v))
+    Gr, Ar = _sorted_csr(stage.G), _sorted_csr(stage.Aeq)
+    s, q = Gr.shape[0], Ar.shape[0]
+    g_nnz, a_nnz = int(Gr.indptr[-1]), int(Ar.indptr[-1])
+    indptr = np.empty(s + 2 * v + q + 1, dtype=np.int32)
+    indptr[: s + 1] = Gr.indptr
+    indptr[s + 1 : s + 2 * v + 1] = g_nnz + 2 * np.arange(1, 2 * v + 1)
+    indptr[s + 2 * v + 1 :] = g_nnz + 4 * v + Ar.indptr[1:]
+    cols = np.arange(v, dtype=np.int32)
+    pair = np.empty((2 * v, 2), dtype=np.int32)  # each epigraph row: d_j, then t_j
+    pair[:v, 0] = pair[v:, 0] = cols
+    pair[:v, 1] = pair[v:, 1] = cols + v
+    pair_vals = np.empty((2 * v, 2))
+    pair_vals[:v, 0] = 1.0
+    pair_vals[v:, 0] = -1.0
+    pair_vals[:, 1] = -1.0
+    indices = np.concatenate([Gr.indices[:g_nnz].astype(np.int32, copy=False), pair.reshape(-1),
+                              Ar.indices[:a_nnz].astype(np.int32, copy=False)])  # fmt: skip
+    data = np.concatenate([Gr.data[:g_nnz], pair_vals.reshape(-1), Ar.data[:a_nnz]])
+    A = csr(data, indices, indptr, (s + 2 * v + q, 2 * v))
     c = np.concatenate([np.zeros(v), stage.weights])
     row_lo = np.concatenate([np.full(s + 2 * v, -np.inf), stage.beq])
     row_up = np.concatenate([stage.h, np.zeros(2 * v), stage.beq])
@@ -570,26 +564,31 @@ def _epigraph_rows(
 
 def _split_columns(
     stage: Stage,
-) -> tuple[np.ndarray, sp.csc_matrix, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, sp.csr_matrix, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The L1 stage as an LP in split variables d = p - m (p, m >= 0) in HiGHS' form
     min w^T (p + m),  [G -G] z <= h,  [Aeq -Aeq] z = beq,  z = [p, m] (2v,), with the bounds
     lb <= d <= ub on the parts: p in [max(lb, 0), max(ub, 0)], m in [max(-ub, 0),
     max(-lb, 0)] (lb > 0 leaves m = 0, ub < 0 leaves p = 0; else every d in [lb, ub] has
     such parts). No epigraph rows: s + q rows instead of s + 2v + q, 35-40 % less HiGHS time
     on the 400-3,500-variable stages of the face passes, the same optimum (for smaller stages
-    the epigraph form is faster). Returns (c, A, row_lo, row_up, lb, ub); A CSC.
+    the epigraph form is faster). Returns (c, A, row_lo, row_up, lb, ub); A CSR (row-wise, as
+    `_epigraph_rows`: each row of G and Aeq, then its negation on m), sorted indices.
     """
     assert stage.weights is not None
-    # stacked as CSR rows, then one conversion (sp.vstack's format="csc" goes through COO)
-    GA = vstack([stage.G.tocsr(), stage.Aeq.tocsr()]).tocsc()
-    if not GA.has_sorted_indices:
-        GA = GA.sorted_indices()
-    s, nnz = stage.G.shape[0], GA.nnz
-    indptr = np.concatenate([GA.indptr[:-1], GA.indptr + nnz]).astype(np.int32)
-    A = sp.csc_matrix(
-        (np.concatenate([GA.data, -GA.data]), np.concatenate([GA.indices, GA.indices]), indptr),
-        shape=(GA.shape[0], 2 * GA.shape[1]),
-    )
+    v = stage.K * stage.n
+    GA = vstack([_sorted_csr(stage.G), _sorted_csr(stage.Aeq)])
+    s = stage.G.shape[0]
+    counts = np.diff(GA.indptr)
+    indptr = np.zeros(GA.shape[0] + 1, dtype=np.int32)
+    np.cumsum(2 * counts, out=indptr[1:])
+    # row i: its entries at p (columns j), then at m (columns v + j), negated
+    first = np.repeat(indptr[:-1] - GA.indptr[:-1], counts) + np.arange(GA.nnz)
+    second = first + np.repeat(counts, counts)
+    indices = np.empty(2 * GA.nnz, dtype=np.int32)
+    data = np.empty(2 * GA.nnz)
+    indices[first], data[first] = GA.indices, GA.data
+    indices[second], data[second] = GA.indices + v, -GA.data
+    A = csr(data, indices, indptr, (GA.shape[0], 2 * v))
     c = np.concatenate([stage.weights, stage.weights])
     row_lo = np.concatenate([np.full(s, -np.inf), stage.beq])
     row_up = np.concatenate([stage.h, stage.beq])
@@ -627,7 +626,7 @@ def _highs_object(presolve: bool) -> Any:
 
 def _run_highs(
     c: np.ndarray,
-    A: sp.csc_matrix,
+    A: sp.csc_matrix | sp.csr_matrix,
     row_lo: np.ndarray,
     row_up: np.ndarray,
     lb: np.ndarray,
@@ -637,16 +636,20 @@ def _run_highs(
 ) -> np.ndarray | None:
     """min c^T z  s.t.  row_lo <= A z <= row_up, lb <= z <= ub by HiGHS (scipy's bindings).
 
-    A: (rows, nz) CSC; bounds may be infinite. Returns z (nz,), or None when HiGHS proves the
-    LP infeasible; any other end is a SolverError. With `optimal_only`, None for every end but
-    an optimum (a first try, whose caller then solves the LP again with presolve). The options
-    are the ones linprog passes (method="highs": presolve on unless `presolve` is False, dual
-    simplex, feasibility tolerances TOL, no output). One
-    Highs object per thread (`_highs_object`): windows are solved from several threads at once,
-    and HiGHS objects are not shared between threads (its run() releases the GIL).
+    A: (rows, nz) CSC (passed column-wise) or CSR (row-wise); bounds may be infinite. Returns
+    z (nz,), or None when HiGHS proves the LP infeasible; any other end is a SolverError. With
+    `optimal_only`, None for every end but an optimum (a first try, whose caller then solves
+    the LP again with presolve). The options are the ones linprog passes (method="highs":
+    presolve on unless `presolve` is False, dual simplex, feasibility tolerances TOL, no
+    output). One Highs object per thread (`_highs_object`): windows are solved from several
+    threads at once, and HiGHS objects are not shared between threads (its run() releases the
+    GIL).
     """
     assert _hcore is not None
     nz, rows = c.shape[0], A.shape[0]
+    if A.format not in ("csc", "csr"):
+        raise ValueError(f"A must be CSC or CSR, got {A.format}")
+    form = _hcore.MatrixFormat.kRowwise if A.format == "csr" else _hcore.MatrixFormat.kColwise
     indptr = np.ascontiguousarray(A.indptr, dtype=np.int32)
     indices = np.ascontiguousarray(A.indices, dtype=np.int32)
     h = _highs_object(presolve)
@@ -655,7 +658,7 @@ def _run_highs(
     # empty array, which HiGHS would read num_col entries from
     try:
         status = h.passModel(
-            nz, rows, A.nnz, int(_hcore.MatrixFormat.kColwise), int(_hcore.ObjSense.kMinimize),
+            nz, rows, A.nnz, int(form), int(_hcore.ObjSense.kMinimize),
             0.0, c, lb, ub, row_lo, row_up, indptr, indices, A.data,
             np.zeros(nz, dtype=np.int32),
         )  # fmt: skip

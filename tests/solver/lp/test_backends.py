@@ -178,11 +178,16 @@ def test_direct_highs_matches_linprog(seed: int) -> None:
 def test_highs_backend_is_the_linprog_epigraph_solution(seed: int) -> None:
     stage, _, _ = _random_window(seed)
     qp = backends.to_sparse_qp(stage)
-    # the column-wise epigraph builder gives to_sparse_qp's model entry for entry
+    # the row-wise epigraph builder gives to_sparse_qp's model entry for entry, in either
+    # orientation
     c, A, row_lo, row_up, lb, ub = backends._epigraph_rows(stage)
-    A_ref = sp.vstack([qp.G, qp.Aeq], format="csc")
-    for got, want in [(A.indptr, A_ref.indptr), (A.indices, A_ref.indices), (A.data, A_ref.data)]:
-        np.testing.assert_array_equal(got, want)
+    assert A.format == "csr" and A.has_sorted_indices
+    for M, fmt in ((A, "csr"), (A.tocsc(), "csc")):
+        A_ref = sp.vstack([qp.G, qp.Aeq], format=fmt)
+        A_ref.sort_indices()
+        for got, want in [(M.indptr, A_ref.indptr), (M.indices, A_ref.indices),
+                          (M.data, A_ref.data)]:  # fmt: skip
+            np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(c, qp.c)
     np.testing.assert_array_equal(np.concatenate([qp.h, qp.beq]), row_up)
     np.testing.assert_array_equal(np.concatenate([np.full(qp.h.size, -np.inf), qp.beq]), row_lo)
@@ -438,3 +443,26 @@ def test_highs_optimal_only_returns_none_for_every_other_end() -> None:
     z = backends._run_highs(*args, optimal_only=True)
     ref = backends._highs(good)
     assert z is not None and ref is not None and np.array_equal(z, ref)
+
+
+@pytest.mark.skipif(backends._hcore is None, reason="scipy's HiGHS bindings not found")
+@pytest.mark.parametrize("seed", range(6))
+def test_split_form_is_g_and_aeq_with_their_negations(seed: int) -> None:
+    """The split LP's rows are [G -G; Aeq -Aeq] (sorted, row-wise), and HiGHS solves a
+    model passed row-wise to the vertex it finds for the same model passed column-wise."""
+    stage, _, _ = _random_window(seed, K=int(np.random.default_rng(seed).integers(110, 160)))
+    v = stage.K * stage.n
+    c, A, row_lo, row_up, lb, ub = backends._split_columns(stage)
+    GA = sp.vstack([stage.G, stage.Aeq], format="csr")
+    want = sp.hstack([GA, -GA], format="csr")
+    want.sort_indices()
+    assert A.format == "csr" and A.shape == (GA.shape[0], 2 * v)
+    for got, ref in [(A.indptr, want.indptr), (A.indices, want.indices), (A.data, want.data)]:
+        np.testing.assert_array_equal(got, ref)
+    for presolve in (True, False):
+        rowwise = backends._run_highs(c, A, row_lo, row_up, lb, ub, presolve=presolve)
+        colwise = backends._run_highs(c, A.tocsc(), row_lo, row_up, lb, ub, presolve=presolve)
+        assert rowwise is not None and colwise is not None
+        assert np.array_equal(rowwise, colwise)
+    with pytest.raises(ValueError):
+        backends._run_highs(c, A.tocoo(), row_lo, row_up, lb, ub)
