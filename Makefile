@@ -9,7 +9,7 @@ PORT ?= 8000
 
 .PHONY: install run test lint typecheck bench bench-drilling demo openapi image container-smoke clean
 
-$(STAMP): pyproject.toml setup.py solver/_chain.c solver/gcode/_text.c solver/lp/_basic.c solver/lp/_svd.c solver/lp/_bandqp.c
+$(STAMP): pyproject.toml setup.py solver/_chain.c solver/gcode/_text.c solver/lp/_basic.c solver/lp/_svd.c solver/lp/_bandqp.c solver/lp/_chains.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip >/dev/null
 	$(PY) -m pip install -e '.[dev]'

@@ -16,6 +16,8 @@ setup(
         Extension("solver.lp._basic", ["solver/lp/_basic.c"], extra_compile_args=["-O2"]),
         Extension("solver.lp._svd", ["solver/lp/_svd.c"], extra_compile_args=["-O2"]),
         Extension("solver.lp._bandqp", ["solver/lp/_bandqp.c"], extra_compile_args=["-O2"]),
+        Extension("solver.lp._chains", ["solver/lp/_chains.c"],
+                  extra_compile_args=["-O2", "-ffp-contract=off"]),
         Extension("solver.gcode._text", ["solver/gcode/_text.c"],
                   extra_compile_args=["-O2", "-ffp-contract=off"]),
     ]

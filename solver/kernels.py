@@ -11,6 +11,7 @@ MODULES = (
     "solver.lp._basic",
     "solver.lp._svd",
     "solver.lp._bandqp",
+    "solver.lp._chains",
     "solver.gcode._text",
 )
 

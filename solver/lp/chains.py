@@ -27,6 +27,13 @@ import scipy.sparse as sp
 
 from solver.lp.sparse_rows import csr
 
+try:  # the compiled elimination (solver/lp/_chains.c); numpy else
+    from solver.lp import _chains  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - only in an unbuilt source tree
+    _chains = None
+# the compiled kernel is used where built (tests switch it off to compare with numpy)
+COMPILED = True
+
 
 @dataclass(frozen=True)
 class ReducedChains:
@@ -65,12 +72,48 @@ def reduce_chains(
     kept = np.asarray(costed, dtype=bool).copy()
     kept[0] = True
     kept[-1] = True
-    number = np.full((K, n), -1, dtype=np.intp)
+    number = np.full((K, n), -1, dtype=np.int64)
     number.reshape(-1)[kept.reshape(-1)] = np.arange(int(kept.sum()))
     new_lb = lb[kept].astype(float)  # (v,) in k-major order, as number
     new_ub = ub[kept].astype(float)
-    g_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (p index, q index, rhs) x<=
-    e_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    if _chains is not None and K > 1 and COMPILED:
+        g_rows, e_rows = _compiled_rows(step_lo, step_hi, lb, ub, kept, number, new_lb, new_ub)
+    else:
+        g_rows, e_rows = _numpy_rows(step_lo, step_hi, lb, ub, kept, number, new_lb, new_ub)
+    v = new_lb.size
+    G, h = _difference_rows(g_rows, v)
+    H, g = _difference_rows(e_rows, v)
+    return ReducedChains(kept, G, h, H, g, new_lb, new_ub)
+
+
+_Rows = list[tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def _compiled_rows(step_lo: np.ndarray, step_hi: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                   kept: np.ndarray, number: np.ndarray, new_lb: np.ndarray,
+                   new_ub: np.ndarray) -> tuple[_Rows, _Rows]:  # fmt: skip
+    """`_numpy_rows` by the compiled kernel (`_chains.reduce`: the same numbers bit for bit,
+    ~10x faster on a face pass's window); new_lb / new_ub tightened in place."""
+    K, n = lb.shape
+    cap = n * (K - 1)
+    e_minus, e_plus = np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
+    g_minus, g_plus = np.empty(2 * cap, dtype=np.int64), np.empty(2 * cap, dtype=np.int64)
+    e_rhs, g_rhs = np.empty(cap), np.empty(2 * cap)
+    f64 = [np.ascontiguousarray(a, dtype=float) for a in (step_lo, step_hi, lb, ub)]
+    ne, ng = _chains.reduce(*f64, np.ascontiguousarray(kept, dtype=np.uint8), number, new_lb,
+                            new_ub, e_minus, e_plus, e_rhs, g_minus, g_plus, g_rhs)  # fmt: skip
+    return ([(g_minus[:ng], g_plus[:ng], g_rhs[:ng])],
+            [(e_minus[:ne], e_plus[:ne], e_rhs[:ne])])  # fmt: skip
+
+
+def _numpy_rows(step_lo: np.ndarray, step_hi: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                kept: np.ndarray, number: np.ndarray, new_lb: np.ndarray,
+                new_ub: np.ndarray) -> tuple[_Rows, _Rows]:  # fmt: skip
+    """The rows (minus, plus, rhs) of G x <= h and H x = g per axis, and new_lb / new_ub
+    tightened in place: the reference form of the elimination (module docstring)."""
+    K, n = lb.shape
+    g_rows: _Rows = []  # (p index, q index, rhs) x<=
+    e_rows: _Rows = []
     for i in range(n if K > 1 else 0):
         pos = np.flatnonzero(kept[:, i])
         lo, hi = step_lo[:, i], step_hi[:, i]
@@ -114,10 +157,7 @@ def reduce_chains(
         g_rows.append((ip[up], iq[up], U[up]))  # x_q - x_p <= U
         dn = np.isfinite(L) & ~eq
         g_rows.append((iq[dn], ip[dn], -L[dn]))  # x_p - x_q <= -L
-    v = new_lb.size
-    G, h = _difference_rows(g_rows, v)
-    H, g = _difference_rows(e_rows, v)
-    return ReducedChains(kept, G, h, H, g, new_lb, new_ub)
+    return g_rows, e_rows
 
 
 def _prefix(x: np.ndarray) -> np.ndarray:

@@ -309,3 +309,80 @@ def test_difference_rows_as_scipy_builds_them() -> None:
     assert np.array_equal(M.indptr, ref.indptr) and np.array_equal(M.indices, ref.indices)
     assert np.array_equal(M.data, ref.data)
     assert np.array_equal(rhs, np.concatenate([p[2] for p in parts]))
+
+
+def _both(monkeypatch: pytest.MonkeyPatch, *args: np.ndarray):  # type: ignore[no-untyped-def]
+    from solver.lp import chains
+
+    compiled = reduce_chains(*args)
+    monkeypatch.setattr(chains, "COMPILED", False)
+    with np.errstate(invalid="ignore"):  # NaN bounds in the NaN case
+        reference = reduce_chains(*args)
+    monkeypatch.setattr(chains, "COMPILED", True)
+    return compiled, reference
+
+
+def _identical(a, b) -> None:  # type: ignore[no-untyped-def]
+    assert np.array_equal(a.kept, b.kept)
+    for x, y in ((a.G, b.G), (a.H, b.H)):
+        assert x.shape == y.shape
+        assert np.array_equal(x.indptr, y.indptr) and np.array_equal(x.indices, y.indices)
+        assert np.array_equal(x.data, y.data)
+    for x, y in ((a.h, b.h), (a.g, b.g), (a.lb, b.lb), (a.ub, b.ub)):
+        assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_the_compiled_elimination_is_the_numpy_one_bit_for_bit(
+    seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`_chains.reduce` against the numpy form: the same kept set, rows in the same order, the
+    same bounds to the last bit, on non-dyadic data (sums that round), infinite steps and
+    bounds, hold runs and windows of 1 and 2 points."""
+    from solver.lp import chains
+
+    assert chains._chains is not None
+    rng = np.random.default_rng(seed)
+    K = int(rng.choice([1, 2, 3, 17, 200]))
+    n = int(rng.integers(1, 6))
+    lo, hi, lb, ub, costed = _random_chain(rng, max(K, 2), n)
+    lo, hi, lb, ub, costed = lo[: K - 1], hi[: K - 1], lb[:K], ub[:K], costed[:K]
+    jitter = rng.uniform(0.9, 1.1, size=lo.shape)
+    lo, hi = lo * jitter + 1e-3 * rng.normal(size=lo.shape), hi * jitter
+    lb, ub = lb + 1e-7 * rng.normal(size=lb.shape), ub * 1.01
+    compiled, reference = _both(monkeypatch, lo, hi, lb, ub, costed)
+    _identical(compiled, reference)
+
+
+def test_the_compiled_elimination_keeps_nan_as_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(3)
+    lo, hi, lb, ub, costed = _random_chain(rng, 40, 3)
+    lo, hi = np.where(np.isinf(lo), -1.0, lo), np.where(np.isinf(hi), 2.0, hi)
+    costed[:] = False
+    costed[20] = True
+    lb[5, 1] = np.nan
+    ub[30, 2] = np.nan
+    compiled, reference = _both(monkeypatch, lo, hi, lb, ub, costed)
+    _identical(compiled, reference)
+    assert np.isnan(compiled.lb).any() and np.isnan(compiled.ub).any()
+
+
+def test_the_compiled_elimination_refuses_bad_arrays() -> None:
+    from solver.lp import chains
+
+    K, n = 5, 2
+    z = np.zeros((K - 1, n))
+    b = np.zeros((K, n))
+    kept = np.ones((K, n), dtype=np.uint8)
+    number = np.arange(K * n, dtype=np.int64).reshape(K, n)
+    out = [np.zeros(K * n), np.zeros(K * n)]
+    rows = [np.zeros(n * (K - 1), dtype=np.int64), np.zeros(n * (K - 1), dtype=np.int64),
+            np.zeros(n * (K - 1)), np.zeros(2 * n * (K - 1), dtype=np.int64),
+            np.zeros(2 * n * (K - 1), dtype=np.int64), np.zeros(2 * n * (K - 1))]  # fmt: skip
+    assert chains._chains.reduce(z, z, b, b, kept, number, *out, *rows) == (8, 0)  # holds
+    with pytest.raises(ValueError):  # a number beyond new_lb
+        chains._chains.reduce(z, z, b, b, kept, number + 100, *out, *rows)
+    with pytest.raises(ValueError):  # too few rows for the output
+        chains._chains.reduce(z, z, b, b, kept, number, *out, *[r[:3] for r in rows])
+    with pytest.raises(TypeError):
+        chains._chains.reduce(z.astype(np.float32), z, b, b, kept, number, *out, *rows)
