@@ -79,11 +79,12 @@ class PointsResult:
 
 
 def _point_rows(
-    data: PathData, idx: np.ndarray, rhs: np.ndarray
+    data: PathData, idx: np.ndarray, rhs: np.ndarray, E_idx: np.ndarray | None = None
 ) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
     """Block-diagonal reduced rows E_k over the K points idx; rows j < rank_k only.
 
-    rhs: (K, m). Returns the matrix (q, K n), its right-hand side (q,) and the point of each row.
+    rhs: (K, m); E_idx: data.E[idx] (K, m, n) where the caller has it. Returns the matrix
+    (q, K n), its right-hand side (q,) and the point of each row.
     """
     K = idx.size
     m, n = data.E.shape[1], data.E.shape[2]
@@ -91,7 +92,7 @@ def _point_rows(
     kk, jj = np.nonzero(keep)
     q = kk.size
     cols = (kk[:, None] * n + np.arange(n)[None, :]).reshape(-1)
-    vals = data.E[idx][kk, jj, :].reshape(-1)
+    vals = (data.E[idx] if E_idx is None else E_idx)[kk, jj, :].reshape(-1)
     M = csr(vals, cols, np.arange(0, q * n + 1, n), (q, K * n))  # n entries per row
     return M, rhs[kk, jj], kk
 
@@ -183,9 +184,11 @@ def solve_points(
         empty = csr(np.zeros(0), np.zeros(0, dtype=np.int32), np.zeros(1, dtype=np.int32),
                     (0, v))  # fmt: skip
         G, h, H, g = empty, np.zeros(0), empty, np.zeros(0)
-    Ept, tpt, row_point = _point_rows(data, idx, data.target[idx])
+    # the points' reduced rows gathered once for the window's stages (0.26 ms a face pass)
+    E_idx = data.E[idx]
+    Ept, tpt, row_point = _point_rows(data, idx, data.target[idx], E_idx)
     if K < PHASE1_FIRST:
-        d = _solve_l1(data, idx, Ept, tpt, row_point, G, h, H, g, lb, ub, backend)
+        d = _solve_l1(data, idx, Ept, tpt, row_point, G, h, H, g, lb, ub, backend, E_idx)
         if d is not None:
             return PointsResult("exact", _clip(d, lb, ub).reshape(K, n))
     R, rr = _residual_rows(data, idx)
@@ -205,7 +208,7 @@ def solve_points(
     point_ok = np.ones(K, dtype=bool)
     np.logical_and.at(point_ok, row_point, kept)
     rhs2 = np.where(point_ok[row_point], tpt, reached)
-    d2 = _solve_l1(data, idx, Ept, rhs2, row_point, G, h, H, g, lb, ub, backend)
+    d2 = _solve_l1(data, idx, Ept, rhs2, row_point, G, h, H, g, lb, ub, backend, E_idx)
     if d2 is not None and point_ok.all():
         # every target reached: phase 2 was the exact stage itself
         return PointsResult("exact", _clip(d2, lb, ub).reshape(K, n))
@@ -247,14 +250,16 @@ def _solve_l1(
     lb: np.ndarray,
     ub: np.ndarray,
     backend: str,
+    E_idx: np.ndarray | None = None,
 ) -> np.ndarray | None:
     """min weighted 1-norm s.t. Ept d = rhs (the points' reduced rows), G d <= h, H d = g and
     the bounds: d (K n,), None when infeasible. Large sets first fix their determined points
-    (`_l1_determined`); whatever that cannot settle is left to the whole LP."""
+    (`_l1_determined`); whatever that cannot settle is left to the whole LP. E_idx:
+    data.E[idx] where the caller has it."""
     K = idx.size
     n = data.w.size
     if K >= FIX_MIN:
-        d = _l1_determined(data, idx, Ept, rhs, row_point, G, h, H, g, lb, ub, backend)
+        d = _l1_determined(data, idx, Ept, rhs, row_point, G, h, H, g, lb, ub, backend, E_idx)
         if d is not None:
             return d
     stage = Stage(K, n, np.tile(data.w, K), None, None, vstack([Ept, H]),
@@ -275,8 +280,10 @@ def _l1_determined(
     lb: np.ndarray,
     ub: np.ndarray,
     backend: str,
+    E_idx: np.ndarray | None = None,
 ) -> np.ndarray | None:
-    """The L1 stage of `_solve_l1` with the determined variables taken out.
+    """The L1 stage of `_solve_l1` with the determined variables taken out (E_idx:
+    data.E[idx] where the caller has it).
 
     A point whose reduced rows E_k (rank r_k) reach exactly r_k axes (its nonzero columns: a
     face-milling point at B = 0 reaches EZ, EB through Z, B only) has those axes' corrections
@@ -300,7 +307,7 @@ def _l1_determined(
     for rank in np.unique(r[det]).tolist():
         sel = np.flatnonzero(det & (r == rank))
         order = np.argsort(~cols[sel], axis=1, kind="stable")[:, :rank]  # reached axes first
-        E = data.E[idx[sel]][:, :rank, :]
+        E = (data.E[idx[sel]] if E_idx is None else E_idx[sel])[:, :rank, :]
         square = np.take_along_axis(E, order[:, None, :], axis=2)  # (D, rank, rank)
         x[sel[:, None], order] = np.linalg.solve(square, rhs_pt[sel, :rank, None])[..., 0]
     fixed = (cols & det[:, None]).reshape(-1)
