@@ -46,11 +46,28 @@ typedef struct {
     double *W;     /* m */
     double *tmp;   /* n */
     double *dinv;  /* nb: 1 / L[j, j] */
+    int64_t *pos;  /* m x 4: offsets from band of each row's entries (ii, jj, ij, ji; -1: none) */
     double delta;  /* added to a pivot that is not positive enough (dynamic regularization) */
     double eps;    /* pivots below eps times their diagonal get delta */
     double gtol;   /* the gap's tolerance (absolute, in the objective's units as given) */
     double fconst; /* the objective's constant term */
 } Sys;
+
+/* the offset from S->band of M[i, j]'s place in band, E or F (band, E, X, F are one block);
+   for an entry of F off its diagonal, *twin gets its mirror's (else -1) */
+static int64_t entry_offset(const Sys *S, int64_t i, int64_t j, int64_t *twin)
+{
+    if (i < j) {
+        int64_t t = i;
+        i = j;
+        j = t;
+    }
+    *twin = -1;
+    if (i < S->nb) return j * (S->bw + 1) + (i - j);
+    if (j < S->nb) return (S->E - S->band) + j * S->nh + (i - S->nb);
+    if (i != j) *twin = (S->F - S->band) + (j - S->nb) * S->nh + (i - S->nb);
+    return (S->F - S->band) + (i - S->nb) * S->nh + (j - S->nb);
+}
 
 static void add_entry(Sys *S, int64_t i, int64_t j, double v)
 {
@@ -78,6 +95,17 @@ static void assemble_p(Sys *S)
     memset(S->band, 0, len * sizeof(double));
     for (int64_t k = 0; k < S->p; k++) add_entry(S, S->pr[k], S->pc[k], S->pv[k]);
     memcpy(S->band0, S->band, len * sizeof(double));
+    /* the places each rule's weight goes to, found once: the assembly of every iteration
+       then adds at them (the same sums in the same order as add_entry) */
+    for (int64_t r = 0; r < S->m; r++) {
+        int64_t i = S->ci[2 * r], j = S->ci[2 * r + 1], *q = S->pos + 4 * r, twin;
+        q[0] = entry_offset(S, i, i, &twin);
+        q[1] = q[2] = q[3] = -1;
+        if (j >= 0) {
+            q[1] = entry_offset(S, j, j, &twin);
+            q[2] = entry_offset(S, i, j, &q[3]);
+        }
+    }
 }
 
 static void assemble(Sys *S)
@@ -86,13 +114,18 @@ static void assemble(Sys *S)
     /* band and E, then F, from band0 (X, between E and F, is rewritten by the factor) */
     memcpy(S->band, S->band0, (size_t)(nb * ld + nb * nh) * sizeof(double));
     memcpy(S->F, S->band0 + (S->F - S->band), (size_t)(nh * nh) * sizeof(double));
+    double *restrict M = S->band;
+    const int64_t *restrict pos = S->pos;
+    const double *restrict cv = S->cv, *restrict W = S->W;
     for (int64_t r = 0; r < S->m; r++) {
-        int64_t i = S->ci[2 * r], j = S->ci[2 * r + 1];
-        double a = S->cv[2 * r], b = S->cv[2 * r + 1], w = S->W[r];
-        add_entry(S, i, i, w * a * a);
-        if (j >= 0) {
-            add_entry(S, j, j, w * b * b);
-            add_entry(S, i, j, w * a * b);
+        const int64_t *q = pos + 4 * r;
+        double a = cv[2 * r], b = cv[2 * r + 1], w = W[r];
+        M[q[0]] += w * a * a;
+        if (q[1] >= 0) {
+            M[q[1]] += w * b * b;
+            double ab = w * a * b;
+            M[q[2]] += ab;
+            if (q[3] >= 0) M[q[3]] += ab;
         }
     }
 }
@@ -151,7 +184,8 @@ static void band_backward(const double *L, int64_t nb, int64_t bw, double *x)
         const double *col = L + j * ld;
         int64_t last = (j + bw < nb - 1) ? j + bw : nb - 1;
         double s = 0.0;
-        for (int64_t i = j + 1; i <= last; i++) s += col[i - j] * x[i];
+        /* the newest x (x[j + 1]) last: the other terms do not wait for it */
+        for (int64_t i = last; i > j; i--) s += col[i - j] * x[i];
         x[j] -= s;
     }
 }
@@ -217,8 +251,17 @@ static int factor(Sys *S)
     band_forward_many(S->band, nb, S->bw, S->X, nh);
     for (int64_t a = 0; a < nh; a++)
         for (int64_t b = 0; b <= a; b++) {
-            double s = 0.0;
-            for (int64_t i = 0; i < nb; i++) s += S->X[i * nh + a] * S->dinv[i] * S->X[i * nh + b];
+            double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+            const double *X = S->X, *dv = S->dinv;
+            int64_t i = 0;
+            for (; i + 3 < nb; i += 4) {
+                s0 += X[i * nh + a] * dv[i] * X[i * nh + b];
+                s1 += X[(i + 1) * nh + a] * dv[i + 1] * X[(i + 1) * nh + b];
+                s2 += X[(i + 2) * nh + a] * dv[i + 2] * X[(i + 2) * nh + b];
+                s3 += X[(i + 3) * nh + a] * dv[i + 3] * X[(i + 3) * nh + b];
+            }
+            for (; i < nb; i++) s0 += X[i * nh + a] * dv[i] * X[i * nh + b];
+            double s = (s0 + s1) + (s2 + s3);
             S->F[a * nh + b] -= s;
             if (a != b) S->F[b * nh + a] -= s;
         }
@@ -235,10 +278,19 @@ static void solve_factored(Sys *S, double *x)
     if (nh > 0) {
         /* per hub a sum over the band in a register (an inner loop over the hubs would carry
            each hub's running sum through memory from one band variable to the next) */
+        for (int64_t i = 0; i < nb; i++) S->tmp[i] = x[i] * dinv[i];
         for (int64_t h = 0; h < nh; h++) {
-            double s = 0.0;
-            for (int64_t i = 0; i < nb; i++) s += Y[i * nh + h] * (x[i] * dinv[i]);
-            xh[h] -= s;
+            /* four partial sums: a single running sum waits on each addition in turn */
+            double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+            int64_t i = 0;
+            for (; i + 3 < nb; i += 4) {
+                s0 += Y[i * nh + h] * S->tmp[i];
+                s1 += Y[(i + 1) * nh + h] * S->tmp[i + 1];
+                s2 += Y[(i + 2) * nh + h] * S->tmp[i + 2];
+                s3 += Y[(i + 3) * nh + h] * S->tmp[i + 3];
+            }
+            for (; i < nb; i++) s0 += Y[i * nh + h] * S->tmp[i];
+            xh[h] -= (s0 + s1) + (s2 + s3);
         }
         dense_solve(S->F, nh, xh);
         for (int64_t i = 0; i < nb; i++) {
@@ -252,14 +304,34 @@ static void solve_factored(Sys *S, double *x)
     band_backward(S->band, nb, S->bw, x);
 }
 
-/* out = P y (both triangles from the lower one) */
-static void p_times(const Sys *S, const double *y, double *out)
+/* out = P y from P's assembled block (band0: its lower band, E, F), row by row: the band's
+   row i holds P[i, i-k] (stored in column i-k) and P[i+k, i] (stored in column i) */
+static void p_times(const Sys *S, const double *restrict y, double *restrict out)
 {
-    memset(out, 0, (size_t)S->n * sizeof(double));
-    for (int64_t k = 0; k < S->p; k++) {
-        int64_t i = S->pr[k], j = S->pc[k];
-        out[i] += S->pv[k] * y[j];
-        if (i != j) out[j] += S->pv[k] * y[i];
+    int64_t nb = S->nb, nh = S->nh, bw = S->bw, ld = bw + 1;
+    const double *restrict B = S->band0;
+    const double *restrict E = S->band0 + (S->E - S->band);
+    const double *restrict F = S->band0 + (S->F - S->band);
+    const double *yh = y + nb;
+    for (int64_t i = 0; i < nb; i++) {
+        double s = B[i * ld] * y[i];
+        int64_t lo = i - bw > 0 ? bw : i, hi = i + bw < nb ? bw : nb - 1 - i;
+        for (int64_t k = 1; k <= lo; k++) s += B[(i - k) * ld + k] * y[i - k];
+        for (int64_t k = 1; k <= hi; k++) s += B[i * ld + k] * y[i + k];
+        for (int64_t h = 0; h < nh; h++) s += E[i * nh + h] * yh[h];
+        out[i] = s;
+    }
+    for (int64_t h = 0; h < nh; h++) {
+        double s0 = 0.0, s1 = 0.0;
+        int64_t i = 0;
+        for (; i + 1 < nb; i += 2) {
+            s0 += E[i * nh + h] * y[i];
+            s1 += E[(i + 1) * nh + h] * y[i + 1];
+        }
+        for (; i < nb; i++) s0 += E[i * nh + h] * y[i];
+        double s = s0 + s1;
+        for (int64_t g = 0; g < nh; g++) s += F[h * nh + g] * yh[g];
+        out[nb + h] = s;
     }
 }
 
@@ -530,7 +602,10 @@ static PyObject *solve(PyObject *self, PyObject *args)
     size_t block = (size_t)(nb * (bw + 1) + 2 * nb * S.nh + S.nh * S.nh);
     size_t need = 2 * block + (size_t)(S.m + S.n + nb);
     double *mem = calloc(need, sizeof(double));
-    if (!mem) {
+    S.pos = malloc((size_t)(4 * S.m) * sizeof(int64_t));
+    if (!mem || !S.pos) {
+        free(mem);
+        free(S.pos);
         PyErr_NoMemory();
         goto done;
     }
@@ -561,6 +636,7 @@ static PyObject *solve(PyObject *self, PyObject *args)
 #endif
     Py_END_ALLOW_THREADS
     free(mem);
+    free(S.pos);
     result = Py_BuildValue("iiddd", res.status, res.iterations, res.gap, res.pres, res.dres);
 done:
     for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);

@@ -154,16 +154,20 @@ def test_hubs_and_band() -> None:
 
 def test_inputs_left_as_they_were() -> None:
     """A hold run merges variables of one residual row: the merged rows' duplicates are
-    summed in a copy, not in the caller's matrix (once they were, in place)."""
-    stage = _chain_stage(3)
-    before = copy.deepcopy(stage)
-    assert _banded(stage) is not None
-    for name in ("R", "Aeq", "G"):
-        a, b = getattr(stage, name), getattr(before, name)
-        assert (a != b).nnz == 0 and np.array_equal(a.indptr, b.indptr)
-        assert np.array_equal(a.indices, b.indices) and np.array_equal(a.data, b.data)
-    for name in ("r", "beq", "h", "lb", "ub"):
-        assert np.array_equal(getattr(stage, name), getattr(before, name))
+    summed in a copy, not in the caller's matrix (once they were, in place). Checked on
+    several stages, answered or not (the data is prepared either way), most of them answered."""
+    answered = 0
+    for seed in range(6):
+        stage = _chain_stage(seed)
+        before = copy.deepcopy(stage)
+        answered += _banded(stage) is not None
+        for name in ("R", "Aeq", "G"):
+            a, b = getattr(stage, name), getattr(before, name)
+            assert (a != b).nnz == 0 and np.array_equal(a.indptr, b.indptr)
+            assert np.array_equal(a.indices, b.indices) and np.array_equal(a.data, b.data)
+        for name in ("r", "beq", "h", "lb", "ub"):
+            assert np.array_equal(getattr(stage, name), getattr(before, name))
+    assert answered >= 4
 
 
 def test_solve_stage_uses_it_on_highs(monkeypatch: pytest.MonkeyPatch) -> None:
