@@ -776,6 +776,137 @@ done:
     return result;
 }
 
+/* layout(P_row, P_col, P_val, ci, ny, band, max_hubs, pr, pc, ci_out, perm)
+ *     -> (status, nb, bw, scale)
+ * The hubs, band and numbering of `bandqp.prepare`: couplings are P's entries (P_row >= P_col)
+ * and the rows of ci (m, 2) with two variables. While a coupling wider than `band` has
+ * neither end a hub, the variable with the most such couplings (the first of equals) becomes
+ * one (status 1 if that would make more than max_hubs). perm (ny,): band variables first in
+ * their order, then the hubs in theirs; bw: the widest coupling between band variables; pr,
+ * pc (p,): P's entries renumbered (pr >= pc), ci_out (m, 2) the rows' (-1 stays); scale: the
+ * largest sum of P's diagonal entries of one variable, in their order (as numpy's bincount
+ * sums them). */
+static PyObject *layout(PyObject *self, PyObject *args)
+{
+    PyObject *o[8];
+    long long ny_, band_, max_hubs_;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOLLLOOOO", &o[0], &o[1], &o[2], &o[3], &ny_, &band_,
+                          &max_hubs_, &o[4], &o[5], &o[6], &o[7]))
+        return NULL;
+    static const char *names[8] = {"P_row", "P_col", "P_val", "ci", "pr", "pc", "ci_out", "perm"};
+    static const char kinds[8] = {'i', 'i', 'f', 'i', 'i', 'i', 'i', 'i'};
+    static const int ndims[8] = {1, 1, 1, 2, 1, 1, 2, 1};
+    Py_buffer v[8];
+    int got = 0;
+    PyObject *result = NULL;
+    int64_t *count = NULL, *far_i = NULL, *far_j = NULL;
+    uint8_t *hub = NULL;
+    double *diag = NULL;
+    for (; got < 8; got++)
+        if (get(o[got], &v[got], names[got], kinds[got], ndims[got], got >= 4) < 0) goto done;
+    {
+        int64_t ny = ny_, band = band_, max_hubs = max_hubs_;
+        int64_t p = v[0].shape[0], m = v[3].shape[0];
+        const int64_t *Pr = v[0].buf, *Pc = v[1].buf, *ci = v[3].buf;
+        const double *Pv = v[2].buf;
+        int64_t *pr = v[4].buf, *pc = v[5].buf, *co = v[6].buf, *perm = v[7].buf;
+        if (ny < 1 || v[1].shape[0] != p || v[2].shape[0] != p || v[3].shape[1] != 2 ||
+            v[4].shape[0] != p || v[5].shape[0] != p || v[6].shape[0] != m ||
+            v[6].shape[1] != 2 || v[7].shape[0] != ny) {
+            PyErr_SetString(PyExc_ValueError, "layout: inconsistent shapes");
+            goto done;
+        }
+        for (int64_t k = 0; k < p; k++)
+            if (Pr[k] < 0 || Pr[k] >= ny || Pc[k] < 0 || Pc[k] > Pr[k]) {
+                PyErr_SetString(PyExc_ValueError, "layout: P entry outside 0 <= col <= row < ny");
+                goto done;
+            }
+        for (int64_t r = 0; r < m; r++)
+            if (ci[2 * r] < 0 || ci[2 * r] >= ny || ci[2 * r + 1] < -1 || ci[2 * r + 1] >= ny) {
+                PyErr_SetString(PyExc_ValueError, "layout: C row index outside 0 .. ny-1");
+                goto done;
+            }
+        count = calloc((size_t)ny, sizeof(int64_t));
+        hub = calloc((size_t)ny, 1);
+        diag = calloc((size_t)ny, sizeof(double));
+        far_i = malloc((size_t)(p + m + 1) * sizeof(int64_t));
+        far_j = malloc((size_t)(p + m + 1) * sizeof(int64_t));
+        if (!count || !hub || !diag || !far_i || !far_j) {
+            PyErr_NoMemory();
+            goto done;
+        }
+        int status = 0;
+        int64_t nfar = 0, nhub = 0, nb = 0, bw = 0;
+        double scale = 0.0;
+        Py_BEGIN_ALLOW_THREADS
+        for (int64_t k = 0; k < p; k++)
+            if (Pr[k] - Pc[k] > band) {
+                far_i[nfar] = Pr[k];
+                far_j[nfar++] = Pc[k];
+            }
+        for (int64_t r = 0; r < m; r++) {
+            int64_t i = ci[2 * r], j = ci[2 * r + 1];
+            if (j >= 0 && (i > j ? i - j : j - i) > band) {
+                far_i[nfar] = i;
+                far_j[nfar++] = j;
+            }
+        }
+        for (;;) {
+            memset(count, 0, (size_t)ny * sizeof(int64_t));
+            int any = 0;
+            for (int64_t k = 0; k < nfar; k++)
+                if (!hub[far_i[k]] && !hub[far_j[k]]) {
+                    count[far_i[k]]++;
+                    count[far_j[k]]++;
+                    any = 1;
+                }
+            if (!any) break;
+            if (nhub >= max_hubs) {
+                status = 1;
+                break;
+            }
+            int64_t best = 0;
+            for (int64_t i = 1; i < ny; i++)
+                if (count[i] > count[best]) best = i;
+            hub[best] = 1;
+            nhub++;
+        }
+        if (status == 0) {
+            nb = ny - nhub;
+            int64_t next_band = 0, next_hub = nb;
+            for (int64_t i = 0; i < ny; i++) perm[i] = hub[i] ? next_hub++ : next_band++;
+            for (int64_t k = 0; k < p; k++) {
+                int64_t i = Pr[k], j = Pc[k];
+                if (!hub[i] && !hub[j] && i - j > bw) bw = i - j;
+                int64_t a = perm[i], b = perm[j];
+                pr[k] = a >= b ? a : b;
+                pc[k] = a >= b ? b : a;
+                if (i == j) diag[i] += Pv[k];
+            }
+            for (int64_t r = 0; r < m; r++) {
+                int64_t i = ci[2 * r], j = ci[2 * r + 1];
+                if (j >= 0 && !hub[i] && !hub[j] && (i > j ? i - j : j - i) > bw)
+                    bw = i > j ? i - j : j - i;
+                co[2 * r] = perm[i];
+                co[2 * r + 1] = j >= 0 ? perm[j] : -1;
+            }
+            for (int64_t i = 0; i < ny; i++)
+                if (i == 0 || diag[i] > scale || isnan(diag[i])) scale = diag[i];
+        }
+        Py_END_ALLOW_THREADS
+        result = Py_BuildValue("(iLLd)", status, (long long)nb, (long long)bw, scale);
+    }
+done:
+    free(count);
+    free(hub);
+    free(diag);
+    free(far_i);
+    free(far_j);
+    for (int k = 0; k < got; k++) PyBuffer_Release(&v[k]);
+    return result;
+}
+
 static PyMethodDef bandqp_methods[] = {
     {"solve", solve, METH_VARARGS,
      "solve(pr, pc, pv, ci, cv, d, c, nb, bw, tol, gtol, fconst, maxit, y, eps, delta) -> "
@@ -784,6 +915,9 @@ static PyMethodDef bandqp_methods[] = {
     {"normal_entries", normal_entries, METH_VARARGS,
      "normal_entries(indptr, indices, data, r, group, rows, cols, vals, c): 2 R^T R and "
      "-2 R^T r over the groups."},
+    {"layout", layout, METH_VARARGS,
+     "layout(P_row, P_col, P_val, ci, ny, band, max_hubs, pr, pc, ci_out, perm) -> "
+     "(status, nb, bw, scale): the hubs, band and numbering of prepare."},
     {"join", join, METH_VARARGS,
      "join(pairs, label): each variable's label becomes the smallest member of its set."},
     {NULL, NULL, 0, NULL},

@@ -133,40 +133,22 @@ def prepare(R: sp.csr_matrix, r: np.ndarray, H: sp.csr_matrix, g: np.ndarray,
     # objective in y: P = 2 Ry^T Ry as lower-triangle entries (repeats summed by the kernel),
     # c = -2 Ry^T r
     P_row, P_col, P_val, c = _normal_entries(R.tocsr(), r, group, ny)
-    # hubs: variables that couple beyond the band, most such couplings first
-    two = ci[:, 1] >= 0
-    pi = np.concatenate([P_row, ci[two, 0]])
-    pj = np.concatenate([P_col, ci[two, 1]])
-    hub = np.zeros(ny, dtype=bool)
-    span = np.abs(pi - pj)
-    long = np.flatnonzero(span > BAND)
-    fi, fj = pi[long], pj[long]
-    while True:
-        far = ~hub[fi] & ~hub[fj]
-        if not far.any():
-            break
-        if hub.sum() >= MAX_HUBS:
-            return None
-        count = np.bincount(np.concatenate([fi[far], fj[far]]), minlength=ny)
-        hub[np.argmax(count)] = True
-    if hub.sum() * ny > MAX_HUB_ENTRIES:
-        return None  # the hubs' dense columns would take too much memory
-    near = ~hub[pi] & ~hub[pj]
-    bw = int(np.max(span[near], initial=0))
-    # band variables first, in path order, then the hubs
+    # hubs: variables that couple beyond the band, most such couplings first; then band
+    # variables first, in path order, then the hubs (compiled: ~1 ms of numpy before)
+    pr = np.empty(P_row.size, dtype=np.int64)
+    pc = np.empty(P_row.size, dtype=np.int64)
+    ci_perm = np.empty(ci.shape, dtype=np.int64)
     perm = np.empty(ny, dtype=np.int64)
-    nb = int(ny - hub.sum())
-    perm[~hub] = np.arange(nb)
-    perm[hub] = nb + np.arange(ny - nb)
-    pr, pc = perm[P_row], perm[P_col]
-    swap = pr < pc
-    pr, pc = np.where(swap, pc, pr), np.where(swap, pr, pc)
-    ci = np.where(ci >= 0, perm[np.maximum(ci, 0)], -1)
+    status, nb, bw, scale = _bandqp.layout(
+        P_row, P_col, np.ascontiguousarray(P_val, dtype=float),
+        np.ascontiguousarray(ci, dtype=np.int64), ny, BAND, MAX_HUBS, pr, pc, ci_perm, perm,
+    )  # fmt: skip
+    if status != 0 or (ny - nb) * ny > MAX_HUB_ENTRIES:
+        return None  # too many hubs, or their dense columns would take too much memory
+    ci = ci_perm
     # the objective scaled to a largest entry of 1 (the minimizer is the same): with P's
     # entries at 1e4 against the rules' 1, the method diverged on 8 of 40 random chain stages
     # (P's largest entry: on its diagonal, which is positive semidefinite)
-    on_diag = P_row == P_col
-    scale = float(np.max(np.bincount(P_row[on_diag], weights=P_val[on_diag], minlength=1)))
     if not (scale > 0.0 and np.isfinite(scale)):
         return None
     cy = np.empty(ny)

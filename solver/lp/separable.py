@@ -24,7 +24,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from solver.lp.backends import Stage, solve_stage
-from solver.lp.sparse_rows import select
+from solver.lp.sparse_rows import csr, select
 
 try:  # the compiled union-find (solver/lp/_bandqp.c); scipy's components else
     from solver.lp import _bandqp  # type: ignore[attr-defined]
@@ -58,13 +58,17 @@ def _row_max(M: sp.csr_matrix, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
 
 
 def _without_zeros(M: sp.spmatrix) -> sp.csr_matrix:
-    """M as CSR without explicit zeros (a copy only when it has some: the caller's matrix is
-    not changed)."""
-    out = sp.csr_matrix(M)
-    if np.any(out.data == 0):
-        out = out.copy()
-        out.eliminate_zeros()
-    return out
+    """M as CSR without explicit zeros (new arrays only when it has some: the caller's matrix
+    is not changed). The entries kept in their order, as scipy's eliminate_zeros keeps them."""
+    out = M if M.format == "csr" else sp.csr_matrix(M)
+    nnz = int(out.indptr[-1])
+    nonzero = out.data[:nnz] != 0
+    if nonzero.all():
+        return out
+    row_of = np.repeat(np.arange(out.shape[0]), np.diff(out.indptr))
+    indptr = np.zeros(out.shape[0] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(row_of[nonzero], minlength=out.shape[0]), out=indptr[1:])
+    return csr(out.data[:nnz][nonzero], out.indices[:nnz][nonzero], indptr, out.shape)
 
 
 def _edges(M: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:

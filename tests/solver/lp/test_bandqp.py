@@ -288,3 +288,80 @@ def test_join_against_connected_components() -> None:
         assert label[k] == members.min()
     with pytest.raises(ValueError, match="out of range"):
         _bandqp.join(np.array([[0, v]], dtype=np.int64), np.arange(v, dtype=np.int64))
+
+
+def _layout_numpy(P_row: np.ndarray, P_col: np.ndarray, P_val: np.ndarray, ci: np.ndarray,
+                  ny: int, band: int, max_hubs: int):  # type: ignore[no-untyped-def]  # fmt: skip
+    """The hub choice, band and numbering as `prepare` made them in numpy (the reference)."""
+    two = ci[:, 1] >= 0
+    pi = np.concatenate([P_row, ci[two, 0]])
+    pj = np.concatenate([P_col, ci[two, 1]])
+    hub = np.zeros(ny, dtype=bool)
+    span = np.abs(pi - pj)
+    long = np.flatnonzero(span > band)
+    fi, fj = pi[long], pj[long]
+    while True:
+        far = ~hub[fi] & ~hub[fj]
+        if not far.any():
+            break
+        if hub.sum() >= max_hubs:
+            return None
+        count = np.bincount(np.concatenate([fi[far], fj[far]]), minlength=ny)
+        hub[np.argmax(count)] = True
+    near = ~hub[pi] & ~hub[pj]
+    bw = int(np.max(span[near], initial=0))
+    perm = np.empty(ny, dtype=np.int64)
+    nb = int(ny - hub.sum())
+    perm[~hub] = np.arange(nb)
+    perm[hub] = nb + np.arange(ny - nb)
+    pr, pc = perm[P_row], perm[P_col]
+    swap = pr < pc
+    pr, pc = np.where(swap, pc, pr), np.where(swap, pr, pc)
+    ci_out = np.where(ci >= 0, perm[np.maximum(ci, 0)], -1)
+    on_diag = P_row == P_col
+    scale = float(np.max(np.bincount(P_row[on_diag], weights=P_val[on_diag], minlength=1)))
+    return nb, bw, scale, pr, pc, ci_out, perm
+
+
+@pytest.mark.parametrize("seed", range(25))
+def test_layout_is_the_numpy_choice(seed: int) -> None:
+    """`_bandqp.layout` against the numpy form it replaced: the same hubs (ties to the first
+    variable), band, numbering, renumbered entries and scale; too many hubs refused."""
+    rng = np.random.default_rng(seed)
+    ny = int(rng.integers(2, 300))
+    p = int(rng.integers(1, 4 * ny))
+    a = rng.integers(0, ny, p)
+    b = np.clip(a - rng.integers(0, 6, p), 0, None)  # mostly near the diagonal
+    far = rng.random(p) < 0.02  # a few long couplings
+    b[far] = rng.integers(0, ny, int(far.sum()))
+    P_row, P_col = np.maximum(a, b), np.minimum(a, b)
+    P_val = rng.normal(size=p)
+    m = int(rng.integers(1, 2 * ny))
+    ci = np.stack([rng.integers(0, ny, m), rng.integers(-1, ny, m)], axis=1)
+    ci[ci[:, 0] == ci[:, 1], 1] = -1
+    for max_hubs in (24, 1):
+        ref = _layout_numpy(P_row, P_col, P_val, ci, ny, bandqp.BAND, max_hubs)
+        pr, pc = np.empty(p, dtype=np.int64), np.empty(p, dtype=np.int64)
+        ci_out, perm = np.empty_like(ci), np.empty(ny, dtype=np.int64)
+        status, nb, bw, scale = _bandqp.layout(P_row, P_col, P_val, ci, ny, bandqp.BAND,
+                                               max_hubs, pr, pc, ci_out, perm)  # fmt: skip
+        if ref is None:
+            assert status == 1
+            continue
+        assert status == 0
+        assert (nb, bw) == ref[:2] and (scale == ref[2] or (np.isnan(scale) and np.isnan(ref[2])))
+        for got, want in zip((pr, pc, ci_out, perm), ref[3:], strict=True):
+            assert np.array_equal(got, want)
+
+
+def test_layout_refuses_bad_indices() -> None:
+    out = (np.empty(1, dtype=np.int64), np.empty(1, dtype=np.int64),
+           np.empty((1, 2), dtype=np.int64), np.empty(3, dtype=np.int64))  # fmt: skip
+    ci = np.array([[0, 1]])
+    with pytest.raises(ValueError):  # row < col
+        _bandqp.layout(np.array([0]), np.array([1]), np.ones(1), ci, 3, 8, 24, *out)
+    with pytest.raises(ValueError):  # beyond ny
+        _bandqp.layout(np.array([3]), np.array([0]), np.ones(1), ci, 3, 8, 24, *out)
+    with pytest.raises(ValueError):
+        _bandqp.layout(np.array([1]), np.array([0]), np.ones(1), np.array([[0, 5]]), 3, 8, 24,
+                       *out)  # fmt: skip

@@ -247,3 +247,25 @@ def test_components_compiled_and_scipy_agree(monkeypatch: pytest.MonkeyPatch) ->
     # the same sets: label pairs map one to one
     pairs = set(zip(fast.tolist(), slow.tolist(), strict=True))
     assert len(pairs) == len(set(fast.tolist())) == len(set(slow.tolist()))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_without_zeros_is_scipys_eliminate_zeros(seed: int) -> None:
+    """The same arrays as scipy's eliminate_zeros on a copy, from CSR or another format, and
+    the caller's matrix left as it was."""
+    rng = np.random.default_rng(seed)
+    m, n = int(rng.integers(0, 25)), int(rng.integers(1, 30))
+    M = sp.csr_matrix(rng.normal(size=(m, n)) * (rng.random((m, n)) < 0.4))
+    if M.nnz:
+        M.data[rng.random(M.nnz) < 0.3] = 0.0  # explicit zeros
+    before = (M.indptr.copy(), M.indices.copy(), M.data.copy())
+    for given in (M, M.tocoo()):
+        want = M.copy()
+        want.eliminate_zeros()
+        got = separable._without_zeros(given)
+        assert got.format == "csr" and got.shape == want.shape
+        assert np.array_equal(got.indptr, want.indptr)
+        assert np.array_equal(got.indices, want.indices)
+        assert np.array_equal(got.data, want.data)
+    assert all(np.array_equal(a, b) for a, b in zip(before, (M.indptr, M.indices, M.data),
+                                                    strict=True))  # fmt: skip
