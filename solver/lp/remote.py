@@ -135,6 +135,10 @@ class Worker:
         env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in [env.get("PYTHONPATH")] if p])
         env["VECOMP_LP_THREADS"] = "1"
         env["VECOMP_LP_PROCESSES"] = "0"
+        # nor BLAS threads: it solves on one core, and starting OpenBLAS's pools (numpy's and
+        # scipy's) cost ~0.2 s of CPU at each start, beside the caller's first phases
+        for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+            env[name] = "1"
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "solver.lp.worker"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,

@@ -399,3 +399,20 @@ def test_messages_shrink_towards_the_end_of_a_round(
     got = remote.map_windows(windows, 2, data, delta, backend, _late_caller)
     assert all(_same(x, y) for x, y in zip(got, expected, strict=True))
     assert max(sizes) == 8 and min(sizes) == 1 and sizes[-1] == 1
+
+
+def test_the_worker_starts_with_one_thread_of_each_kind(monkeypatch: pytest.MonkeyPatch) -> None:
+    """One LP thread, no workers of its own, and no BLAS thread pools (one core each)."""
+    import subprocess
+
+    seen: dict[str, str] = {}
+
+    class Fake:
+        def __init__(self, *args: object, env: dict[str, str], **kwargs: object) -> None:
+            seen.update(env)
+
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "4")
+    monkeypatch.setattr(subprocess, "Popen", Fake)
+    remote.Worker()
+    assert seen["VECOMP_LP_THREADS"] == "1" and seen["VECOMP_LP_PROCESSES"] == "0"
+    assert seen["OPENBLAS_NUM_THREADS"] == "1" and seen["OMP_NUM_THREADS"] == "1"
