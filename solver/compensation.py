@@ -201,7 +201,17 @@ class FeatureFrames:
     def apply(self, x: Array, in_place: bool = False) -> Array:
         """H x for twists (N, 6) or Jacobians (N, 6, n): both halves rotated (a new array, or
         x itself with in_place)."""
-        out = x if in_place else np.array(x, dtype=float, copy=True)
+        if in_place:
+            out = x
+        else:
+            # copied in batches on the pool: one thread's copy of a 10^6-point Jacobian or
+            # twist held the other core idle
+            out = np.empty(x.shape)
+
+            def copy(s: int) -> None:
+                out[s : s + CHUNK] = x[s : s + CHUNK]
+
+            thread_map(copy, range(0, len(x), CHUNK))
 
         def one(s: int) -> None:
             # each batch gathers and writes back its own rows (disjoint between batches);

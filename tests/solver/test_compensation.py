@@ -468,3 +468,26 @@ def test_batched_command_sums_are_the_whole_array_sums() -> None:
         want, want_out = _chunked_twist(k, q0, total)
         assert np.array_equal(got, want) and np.array_equal(got_out, want_out)
     assert not np.array_equal(_chunked_twist(k, q0, q0, delta)[0], _chunked_twist(k, q0, q0)[0])
+
+
+@pytest.mark.parametrize("tail", [(6,), (6, 5)])
+def test_feature_frames_rotate_their_points_only(tail: tuple[int, ...]) -> None:
+    """FeatureFrames.apply: the frame's points rotated half by half (H x), the others copied
+    as they are; the input left alone unless in place (batches of CHUNK rows: several here)."""
+    from solver.compensation import CHUNK, FeatureFrames
+    from solver.relevance import to_feature_frame
+
+    rng = np.random.default_rng(5)
+    shape = (2 * CHUNK + 123, *tail)
+    x = rng.normal(size=shape)
+    idx = np.sort(rng.choice(shape[0], size=shape[0] // 3, replace=False))
+    Q, _ = np.linalg.qr(rng.normal(size=(idx.size, 3, 3)))
+    frames = FeatureFrames(idx, Q)
+    before = x.copy()
+    got = frames.apply(x)
+    assert np.array_equal(x, before)
+    want = x.copy()
+    want[idx] = to_feature_frame(Q, x[idx])
+    assert np.array_equal(got, want)
+    inplace = frames.apply(x, in_place=True)
+    assert inplace is x and np.array_equal(x, want)
