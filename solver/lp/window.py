@@ -137,8 +137,9 @@ def _direction_rows(
     rhs = np.where(hold[ss, ii], 0.0, sign[ss, ii] * const[ss, ii])
     in_prev = k_prev >= 0
     in_next = k_next < K
-    frozen_prev = np.where(in_prev, 0.0, delta[np.clip(a - 1, 0, N - 1), ii])
-    frozen_next = np.where(in_next, 0.0, delta[np.clip(b, 0, N - 1), ii])
+    # the neighbours' rows, clamped to the path (plain ints: np.clip of a scalar costs ~20 us)
+    frozen_prev = np.where(in_prev, 0.0, delta[min(max(a - 1, 0), N - 1), ii])
+    frozen_next = np.where(in_next, 0.0, delta[min(max(b, 0), N - 1), ii])
     # -sg * (x_next - x_prev) <= sg*const  ->  move frozen terms: +sg*frozen_next - sg*frozen_prev
     rhs = rhs + sg * frozen_next - sg * frozen_prev
     is_hold = hold[ss, ii]
@@ -175,7 +176,6 @@ def solve_points(
     K = idx.size
     n = delta.shape[1]
     v = K * n
-    w = np.tile(data.w, K)
     lb = data.lower[idx].reshape(-1)
     ub = data.upper[idx].reshape(-1)
     if window is not None:
@@ -191,6 +191,7 @@ def solve_points(
         d = _solve_l1(data, idx, Ept, tpt, row_point, G, h, H, g, lb, ub, backend, E_idx)
         if d is not None:
             return PointsResult("exact", _clip(d, lb, ub).reshape(K, n))
+    w = np.tile(data.w, K)  # the relaxed stages' weights
     R, rr = _residual_rows(data, idx)
     kept1: np.ndarray | None = None  # variables phase 1 solved for, when not all
     if window is None:
