@@ -413,7 +413,9 @@ def _phase1_reduced(
         open_lb, open_ub = np.where(cross, mid, lb_r), np.where(cross, mid, ub_r)
     else:
         open_lb, open_ub = solver_bounds(red)
-    stage = Stage(v, 1, None, R[:, keep], rr, red.H, red.g, red.G, red.h, open_lb, open_ub)
+    # the kept columns by `select` (scipy's fancy indexing: 0.22 ms a face pass; the same matrix)
+    stage = Stage(v, 1, None, select(R, cols=keep), rr, red.H, red.g, red.G, red.h, open_lb,
+                  open_ub)  # fmt: skip
     x = solve_stage(stage, backend)
     if x is None:
         return None, None
