@@ -10,7 +10,7 @@ method is then banded (width ~6 on the face passes) but for a few variables: a h
 merged into one variable (a drilling section's rotary holds) or a rule over a long eliminated
 stretch. Those become "hubs", solved by their Schur complement. An iteration then costs a band
 L D L^T instead of Clarabel's sparse LDL of the whole KKT system: on the 33 face-pass stages
-of a 10^5-line run 7.4 ms per stage (31 iterations) plus ~1 ms here, against 17.5 ms on
+of a 10^5-line run 6.0 ms per stage (31 iterations) plus ~0.5 ms here, against 17.5 ms on
 Clarabel, with an objective at least as low as Clarabel's on every one (by 7e-12 to 5e-10
 relative). The objective is scaled to a largest entry of 1 (the same minimizer) and the gap
 tested in its own units, as Clarabel's tolerances (1e-12).
@@ -134,7 +134,7 @@ def prepare(R: sp.csr_matrix, r: np.ndarray, H: sp.csr_matrix, g: np.ndarray,
     # c = -2 Ry^T r
     P_row, P_col, P_val, c = _normal_entries(R.tocsr(), r, group, ny)
     # hubs: variables that couple beyond the band, most such couplings first; then band
-    # variables first, in path order, then the hubs (compiled: ~1 ms of numpy before)
+    # variables first, in path order, then the hubs (compiled: 0.77 -> 0.49 ms a prepare)
     pr = np.empty(P_row.size, dtype=np.int64)
     pc = np.empty(P_row.size, dtype=np.int64)
     ci_perm = np.empty(ci.shape, dtype=np.int64)
