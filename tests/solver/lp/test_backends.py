@@ -212,12 +212,16 @@ def test_highs_without_scipy_bindings_goes_through_linprog(monkeypatch: pytest.M
     assert backends._highs(bad) is None
 
 
-def test_highs_reports_other_ends_as_solver_errors() -> None:
-    qp = _random_lp(2)
-    unbounded = SparseQP(
+def _unbounded(qp: SparseQP) -> SparseQP:
+    """qp's variables without rows, an upper bound or a cost that stops them: unbounded."""
+    return SparseQP(
         np.full(qp.c.size, -1.0), qp.P, qp.Aeq[:0], qp.beq[:0], qp.G[:0], qp.h[:0],
         np.zeros(qp.c.size), np.full(qp.c.size, np.inf), qp.nd,
     )  # fmt: skip
+
+
+def test_highs_reports_other_ends_as_solver_errors() -> None:
+    unbounded = _unbounded(_random_lp(2))
     with pytest.raises(SolverError):
         backends._highs(unbounded)
     with pytest.raises(SolverError):
@@ -423,24 +427,18 @@ def test_split_stages_try_without_presolve_and_leave_other_ends_to_presolve(
 
 @pytest.mark.skipif(backends._hcore is None, reason="scipy's HiGHS bindings not found")
 def test_highs_optimal_only_returns_none_for_every_other_end() -> None:
-    qp = _random_lp(2)
-    unbounded = SparseQP(
-        np.full(qp.c.size, -1.0), qp.P, qp.Aeq[:0], qp.beq[:0], qp.G[:0], qp.h[:0],
-        np.zeros(qp.c.size), np.full(qp.c.size, np.inf), qp.nd,
-    )  # fmt: skip
-    bad = _random_lp(1, infeasible=True)
-    for lp_qp in (unbounded, bad):
-        A = sp.vstack([lp_qp.G, lp_qp.Aeq], format="csc")
-        s = lp_qp.G.shape[0]
-        args = (lp_qp.c, A, np.concatenate([np.full(s, -np.inf), lp_qp.beq]),
-                np.concatenate([lp_qp.h, lp_qp.beq]), lp_qp.lb, lp_qp.ub)  # fmt: skip
-        assert backends._run_highs(*args, optimal_only=True) is None
+    def run(qp: SparseQP) -> np.ndarray | None:  # as `_highs` passes it, optimum only
+        s = qp.G.shape[0]
+        return backends._run_highs(
+            qp.c, sp.vstack([qp.G, qp.Aeq], format="csc"),
+            np.concatenate([np.full(s, -np.inf), qp.beq]), np.concatenate([qp.h, qp.beq]),
+            qp.lb, qp.ub, optimal_only=True,
+        )  # fmt: skip
+
+    assert run(_unbounded(_random_lp(2))) is None
+    assert run(_random_lp(1, infeasible=True)) is None
     good = _random_lp(2)
-    A = sp.vstack([good.G, good.Aeq], format="csc")
-    s = good.G.shape[0]
-    args = (good.c, A, np.concatenate([np.full(s, -np.inf), good.beq]),
-            np.concatenate([good.h, good.beq]), good.lb, good.ub)  # fmt: skip
-    z = backends._run_highs(*args, optimal_only=True)
+    z = run(good)
     ref = backends._highs(good)
     assert z is not None and ref is not None and np.array_equal(z, ref)
 
