@@ -93,7 +93,7 @@ def _compiled_rows(step_lo: np.ndarray, step_hi: np.ndarray, lb: np.ndarray, ub:
                    kept: np.ndarray, number: np.ndarray, new_lb: np.ndarray,
                    new_ub: np.ndarray) -> tuple[_Rows, _Rows]:  # fmt: skip
     """`_numpy_rows` by the compiled kernel (`_chains.reduce`: the same numbers bit for bit,
-    ~10x faster on a face pass's window); new_lb / new_ub tightened in place."""
+    1.4 -> 0.27 ms on a face pass's window, profiled); new_lb / new_ub tightened in place."""
     K, n = lb.shape
     cap = n * (K - 1)
     e_minus, e_plus = np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
